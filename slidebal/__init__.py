@@ -1,0 +1,12 @@
+"""slidebal: batched single-leg humanoid balance with the sliding controller of the paper."""
+
+from slidebal import _jax_setup  # noqa: F401  (precision and compilation cache, before any jit)
+
+__version__ = "0.1.0"
+
+
+def sweep(config, **overrides):
+    """Run a sweep config (path or mapping) and return its cells as a pandas.DataFrame."""
+    from slidebal.sweep import run_sweep
+
+    return run_sweep(config, **overrides)

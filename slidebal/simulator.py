@@ -1,0 +1,60 @@
+"""The contract between the sweep engine and whatever simulates a batch of cells.
+
+A simulator declares the per-cell parameters it accepts (name, default, unit, bounds) and the
+per-cell metrics it returns. The engine knows nothing else about it: it validates configs against
+`parameters`, expands grids into cells, pads them into batches of arrays and calls `run`.
+
+Per-cell parameters are arrays of shape (B,) and are traced on the jax path, so one compiled
+program serves a whole sweep. `Settings` holds what is static (changes the compiled program).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Mapping, Protocol
+
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class Parameter:
+    """One per-cell input of a simulator."""
+
+    name: str
+    default: float
+    unit: str
+    description: str
+    low: float = -math.inf  # inclusive bounds of valid values
+    high: float = math.inf
+    choices: tuple[str, ...] = ()  # non-empty: a categorical parameter, passed as an int index
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """What is fixed for a whole sweep (static on the jax path)."""
+
+    duration: float = 3.0  # [s] episode length
+    sim_dt: float = 0.002  # [s] plant time step
+    control_every: int = 1  # plant steps per control step
+    com_tolerance: float = 0.02  # [m] success: horizontal COM error at the end
+    velocity_tolerance: float = 0.05  # [m/s] success: COM speed at the end
+    trace_every: int = 10  # plant steps between kept trace samples
+    dtype: str = "float32"  # jax backend precision: "float32" | "float64"
+    seed: int = 0
+
+
+class Simulator(Protocol):
+    """Anything that turns a batch of cells into a batch of metrics."""
+
+    name: str
+    parameters: tuple[Parameter, ...]
+    metrics: tuple[str, ...]  # keys of `run`'s result, each an array of shape (B,)
+
+    def run(self, cells: Mapping[str, np.ndarray], settings: Settings) -> dict[str, np.ndarray]:
+        """cells: every name of `parameters` -> (B,) array. Returns metric name -> (B,) array."""
+        ...
+
+
+# Metrics every balance simulator reports (the sweep engine's required columns).
+CORE_METRICS = ("success", "fell", "fall_time", "settle_time", "min_fri_margin")
