@@ -1,0 +1,18 @@
+"""Batched dense QP solver in pure JAX (`solve_qp`) and its Clarabel reference (`solve_reference`).
+
+Usable without the rest of slidebal: it needs only jax, numpy and, for the reference, qpsolvers
+with Clarabel.
+"""
+
+from slidebal.qp.solver import solve_qp
+from slidebal.qp.types import QP, Solution, Status
+
+__all__ = ["QP", "Solution", "Status", "solve_qp", "solve_reference"]
+
+
+def __getattr__(name):  # the reference imports qpsolvers only when asked for
+    if name == "solve_reference":
+        from slidebal.qp.reference import solve_reference
+
+        return solve_reference
+    raise AttributeError(name)
