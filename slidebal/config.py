@@ -1,0 +1,322 @@
+"""Sweep configs: TOML files (or mappings) plus `--set key=value` overrides, validated.
+
+Validation runs in two stages, both before anything is written:
+1. structure (pydantic, strict types, unknown keys rejected, finite numbers only): `load`;
+2. values against the simulator's parameter table (names, low/high bounds, choices): `check`.
+pydantic is used for stage 1 because its declarative strict schema finds unknown keys, wrong types
+and non-finite numbers with their exact location; its messages are rewritten here into
+`FILE: KEY: problem; fix` lines. Every failure raises `InputError`.
+
+A config (see docs/sweeps.md for the full reference):
+
+    name = "quick"            # default: the file's stem
+    plant = "biped"           # biped | fake
+    backend = "auto"          # jax | cpu | auto
+    batch_size = 64           # cells per simulator call
+    out = "results/quick"     # default: results/<name>
+    [settings]                # fields of slidebal.simulator.Settings
+    duration = 2.0
+    [grid]                    # one axis per varied parameter; the cells are their Cartesian product
+    dx = {start = -0.1, stop = 0.1, num = 3}     # stop is inclusive
+    dy = {start = -0.04, stop = 0.04, step = 0.04}
+    controller = ["sliding", "static"]           # or an explicit list; a scalar fixes a parameter
+    [[case]]                  # optional named cases, also crossed with the grid
+    name = "lateral"
+    dx = 0.0
+    dy = 0.07
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+import re
+import tomllib
+import typing
+from typing import Annotated, Any, Literal, Mapping, Union
+
+import numpy as np
+import pydantic
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
+
+from slidebal.errors import InputError
+from slidebal.simulator import Parameter, Settings
+
+_STRICT = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
+_RELATIVE_TOLERANCE = 1e-9  # how close (stop - start) / step must be to a whole number
+DECIMALS = 12  # numbers are rounded to this many decimals (0.1 * 3 -> 0.3, not 0.30000000000000004)
+
+
+class Range(BaseModel):
+    """Evenly spaced values from start to stop, both included: give exactly one of step or num."""
+
+    model_config = _STRICT
+    start: float
+    stop: float
+    step: float | None = Field(default=None, gt=0)
+    num: int | None = Field(default=None, ge=1)
+
+    @pydantic.model_validator(mode="after")
+    def _one_spacing(self) -> Range:
+        if (self.step is None) == (self.num is None):
+            raise ValueError("give exactly one of step or num; e.g. {start = 0, stop = 0.1, num = 5}")
+        if self.stop < self.start:
+            raise ValueError(f"stop ({self.stop}) is below start ({self.start}); swap them")
+        if self.num == 1 and self.stop != self.start:
+            raise ValueError("num = 1 with stop != start is ambiguous; use num >= 2 or a list")
+        if self.step is not None:
+            steps = (self.stop - self.start) / self.step
+            if abs(steps - round(steps)) > _RELATIVE_TOLERANCE * max(1.0, steps):
+                fitting = self.start + math.floor(steps) * self.step
+                raise ValueError(
+                    f"stop - start ({self.stop - self.start:g}) is not a whole number of steps "
+                    f"({self.step:g}); use stop = {fitting:g} or num instead of step"
+                )
+        return self
+
+    def values(self) -> list[float]:
+        num = self.num if self.num is not None else round((self.stop - self.start) / self.step) + 1
+        return [float(v) for v in np.round(np.linspace(self.start, self.stop, num), DECIMALS)]
+
+
+def _axis_kind(value: Any) -> str:
+    return "range" if isinstance(value, (Mapping, Range)) else "list"
+
+
+def _as_list(value: Any) -> Any:
+    """A scalar fixes a parameter: it is the one-value list [scalar]."""
+    return value if isinstance(value, (Mapping, list)) else [value]
+
+
+# Item types of lists are checked against the parameter table (numbers or choice names) in `check`.
+Axis = Annotated[
+    Union[Annotated[Range, Tag("range")], Annotated[list[Any], Field(min_length=1), Tag("list")]],
+    Discriminator(_axis_kind),
+    pydantic.BeforeValidator(_as_list),
+]
+_AXIS_TAGS = ("range", "list")
+
+
+class Case(BaseModel):
+    """A named cell: parameter name -> value (checked against the parameter table in `check`)."""
+
+    model_config = ConfigDict(strict=True, extra="allow", allow_inf_nan=False)
+    name: str = Field(min_length=1)
+    __pydantic_extra__: dict[str, Any]
+
+    def values(self) -> dict[str, Any]:
+        return dict(self.__pydantic_extra__)
+
+
+def _positive_settings() -> dict[str, Any]:
+    """Settings' fields as a pydantic model's fields, with the constraints each needs."""
+    constraints = {
+        "duration": Field(gt=0),
+        "sim_dt": Field(gt=0),
+        "control_every": Field(ge=1),
+        "com_tolerance": Field(gt=0),
+        "velocity_tolerance": Field(gt=0),
+        "trace_every": Field(ge=1),
+    }
+    hints = typing.get_type_hints(Settings)
+    fields = {}
+    for f in dataclasses.fields(Settings):
+        kind = Literal["float32", "float64"] if f.name == "dtype" else hints[f.name]
+        fields[f.name] = (Annotated[kind, constraints.get(f.name, Field())], f.default)
+    return fields
+
+
+SettingsTable = pydantic.create_model("SettingsTable", __config__=_STRICT, **_positive_settings())
+
+
+class SweepConfig(BaseModel):
+    """A whole sweep: what varies (grid, case) and what is fixed (everything else)."""
+
+    model_config = _STRICT
+    name: str = Field(default="sweep", min_length=1)
+    plant: Literal["biped", "fake"] = "biped"
+    backend: Literal["jax", "cpu", "auto"] = "auto"
+    batch_size: int = Field(default=256, ge=1)
+    out: str | None = None
+    settings: SettingsTable = Field(default_factory=SettingsTable)
+    grid: dict[str, Axis] = Field(default_factory=dict)
+    case: list[Case] = Field(default_factory=list)
+
+    # Where each value came from, for error messages: the file, and the keys set by overrides.
+    _source: str = pydantic.PrivateAttr("<config>")
+    _overridden: tuple[str, ...] = pydantic.PrivateAttr(())
+
+    @property
+    def source(self) -> str:
+        return self._source
+
+    @property
+    def overridden(self) -> tuple[str, ...]:
+        return self._overridden
+
+    @property
+    def out_dir(self) -> pathlib.Path:
+        return pathlib.Path(self.out if self.out is not None else pathlib.Path("results") / self.name)
+
+    def simulator_settings(self) -> Settings:
+        return Settings(**self.settings.model_dump())
+
+    def axes(self) -> dict[str, list]:
+        """Varied parameter name -> its values, in config order."""
+        return {name: axis.values() if isinstance(axis, Range) else list(axis) for name, axis in self.grid.items()}
+
+    def fail(self, key: str, problem: str) -> InputError:
+        return _fail(self._source, self._overridden, key, problem)
+
+
+def _fail(source: str, overridden: tuple[str, ...], key: str, problem: str) -> InputError:
+    """'SOURCE: KEY: problem; fix', SOURCE being '--set K' when an override set the key (or a part of it)."""
+    for k in overridden:
+        if key == k:
+            return InputError(f"--set {key}: {problem}")
+        if key.startswith(k + ".") or k.startswith(key + "."):
+            source = f"--set {k}"
+    return InputError(f"{source}: {key}: {problem}")
+
+
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """'grid.dx.step=0.01' -> ('grid.dx.step', 0.01): the value is a TOML literal; a bare word is a string."""
+    key, sep, literal = text.partition("=")
+    key, literal = key.strip(), literal.strip()
+    if not sep or not re.fullmatch(r"[A-Za-z_][\w\-]*(\.[A-Za-z_][\w\-]*)*", key):
+        raise InputError(f"--set {text}: expected KEY=VALUE with a dotted KEY, e.g. --set settings.duration=2.0")
+    try:
+        return key, tomllib.loads(f"v = {literal}")["v"]
+    except tomllib.TOMLDecodeError:
+        if re.fullmatch(r"[A-Za-z_][\w\-./]*", literal):
+            return key, literal
+        raise InputError(
+            f"--set {text}: {literal!r} is not a TOML value; quote strings, e.g. --set {key}='\"{literal}\"'"
+        ) from None
+
+
+def _set_dotted(table: dict, key: str, value: Any) -> None:
+    *parents, last = key.split(".")
+    for i, part in enumerate(parents):
+        table = table.setdefault(part, {})
+        if not isinstance(table, dict):
+            prefix = ".".join(parents[: i + 1])
+            raise InputError(f"--set {key}: {prefix} is not a table; set {prefix} as a whole instead")
+    table[last] = value
+
+
+def load(config: str | pathlib.Path | Mapping, overrides: Mapping[str, Any] = {}) -> SweepConfig:
+    """Read and structurally validate a config (a TOML path or a mapping) with dotted-key overrides."""
+    if isinstance(config, Mapping):
+        source, raw = "<config>", _deep_copy(config)
+    else:
+        path = pathlib.Path(config)
+        source = str(path)
+        try:
+            raw = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise InputError(f"{source}: no such file; check the path (configs ship in sweeps/)") from None
+        except (OSError, UnicodeDecodeError) as e:
+            raise InputError(f"{source}: cannot read ({e}); check the path and its permissions") from None
+        except tomllib.TOMLDecodeError as e:
+            raise InputError(f"{source}: not valid TOML ({e}); fix the syntax there") from None
+        raw.setdefault("name", path.stem)
+    for key, value in overrides.items():
+        _set_dotted(raw, key, value)
+    try:
+        config = SweepConfig(**raw)
+    except pydantic.ValidationError as e:
+        first = e.errors()[0]
+        key = _dotted([p for p in first["loc"] if p not in _AXIS_TAGS])
+        raise _fail(source, tuple(overrides), key, _explain(first, key)) from None
+    config._source, config._overridden = source, tuple(overrides)
+    return config
+
+
+def _deep_copy(table: Mapping) -> dict:
+    return {k: _deep_copy(v) if isinstance(v, Mapping) else v for k, v in table.items()}
+
+
+def _dotted(loc: list) -> str:
+    return "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in loc).lstrip(".")
+
+
+_TYPE_NAMES = {
+    "float_type": "a number",
+    "int_type": "an integer",
+    "string_type": "a string (in quotes)",
+    "dict_type": "a table, e.g. {start = 0, stop = 1, num = 5}",
+    "model_type": "a table",
+    "list_type": "a list",
+}
+
+
+def _explain(error: Mapping, key: str) -> str:
+    """A pydantic error as 'problem (got X); fix'."""
+    kind, ctx, got = error["type"], error.get("ctx", {}), error.get("input")
+    if kind == "extra_forbidden":
+        return f"unknown key; remove it or use one of: {', '.join(_known_keys(key))}"
+    if kind == "missing":
+        return "required; add it"
+    if kind in _TYPE_NAMES:
+        return f"must be {_TYPE_NAMES[kind]} (got {got!r}); write {_TYPE_NAMES[kind]}"
+    if kind == "finite_number":
+        return f"must be a finite number (got {got!r}); write a finite number"
+    if kind in ("greater_than", "greater_than_equal"):
+        bound = ctx.get("gt", ctx.get("ge"))
+        op = ">" if kind == "greater_than" else ">="
+        noun = key.rsplit(".", 1)[-1]
+        return f"must be {op} {bound} (got {got!r}); write a {noun} {op} {bound}"
+    if kind == "literal_error":
+        return f"must be one of {ctx['expected']} (got {got!r}); write one of them"
+    if kind == "too_short":
+        return "must not be empty; list at least one value"
+    if kind == "value_error":
+        return str(ctx.get("error", error["msg"]))
+    return f"{error['msg']} (got {got!r})"
+
+
+def _known_keys(key: str) -> list[str]:
+    parent = key.rsplit(".", 1)[0] if "." in key else ""
+    model = {"": SweepConfig, "settings": SettingsTable}.get(parent, Range)
+    return list(model.model_fields)
+
+
+def check(config: SweepConfig, parameters: tuple[Parameter, ...], plant: str) -> None:
+    """Check every grid and case value against the simulator's parameter table."""
+    table = {p.name: p for p in parameters}
+    known = ", ".join(table)
+    for name, axis in config.grid.items():
+        if name not in table:
+            raise config.fail(f"grid.{name}", f"unknown parameter of plant {plant!r}; use one of: {known}")
+        if isinstance(axis, Range) and table[name].choices:
+            raise config.fail(f"grid.{name}", f"is categorical; list its values, e.g. {list(table[name].choices)}")
+        for value in config.axes()[name]:
+            _check_value(config, f"grid.{name}", table[name], value)
+    names = [case.name for case in config.case]
+    for i, case in enumerate(config.case):
+        if case.name in names[:i]:
+            raise config.fail(f"case[{i}].name", f"{case.name!r} names two cases; rename one")
+        for name, value in case.values().items():
+            key = f"case[{i}].{name}"
+            if name not in table:
+                raise config.fail(key, f"unknown parameter of plant {plant!r}; use one of: {known}")
+            if name in config.grid:
+                raise config.fail(key, f"{name} is also in [grid]; set it in one place")
+            _check_value(config, key, table[name], value)
+
+
+def _check_value(config: SweepConfig, key: str, p: Parameter, value: Any) -> None:
+    if p.choices:
+        if value not in p.choices:
+            raise config.fail(key, f"{value!r} is not a {p.name}; write one of {list(p.choices)}")
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise config.fail(key, f"{p.name} must be a number [{p.unit}] (got {value!r}); write a number")
+    if not math.isfinite(value):
+        raise config.fail(key, f"{p.name} must be a finite number (got {value!r}); write a finite number")
+    if not p.low <= value <= p.high:
+        raise config.fail(
+            key, f"{p.name} = {value:g} is outside [{p.low:g}, {p.high:g}] [{p.unit}]; use a value within"
+        )

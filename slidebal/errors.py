@@ -1,0 +1,8 @@
+"""The one exception for bad user input (configs, paths, options): the CLI maps it to exit code 2.
+
+Its message is the whole story for the user: where (file and key), what is wrong, and the fix.
+"""
+
+
+class InputError(Exception):
+    """Bad user input; the message names where it is, what is wrong and how to fix it."""

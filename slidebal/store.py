@@ -1,0 +1,117 @@
+"""The result store of one sweep folder: append-only, safe against a kill at any point.
+
+Layout of a sweep folder:
+    parts/part-<hash>.parquet   one file per finished batch (its rows), the only source of truth
+    cells.parquet, cells.csv    all cells in grid order, rebuilt from parts/ at the end of a run
+    config.resolved.json        the resolved config and provenance of the last run
+    .lock                       held (flock) while a run writes, so two runs never interleave
+
+Every file is written under a temporary name, flushed to disk and atomically renamed, so a reader
+(or a resumed run) sees either the whole file or none of it. A batch's cells are stored exactly
+when its part file exists: resuming skips those ids, so no cell is lost and none is written twice.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import json
+import os
+import pathlib
+import tempfile
+from typing import Callable, Iterator, Sequence
+
+import pandas as pd
+
+from slidebal.errors import InputError
+
+PARTS = "parts"
+CELLS = "cells"
+RESOLVED = "config.resolved.json"
+_TEMPORARY = ".tmp-"  # prefix of files not yet renamed into place
+
+
+def atomic_write(path: pathlib.Path, write: Callable[[pathlib.Path], None]) -> None:
+    """write(temporary path), flush it to disk, then rename it to `path` in one step."""
+    temporary = path.with_name(_TEMPORARY + path.name)
+    write(temporary)
+    with open(temporary, "rb+") as f:
+        os.fsync(f.fileno())
+    os.replace(temporary, path)
+    directory = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(directory)  # makes the rename itself durable
+    finally:
+        os.close(directory)
+
+
+def check_writable(folder: pathlib.Path) -> None:
+    """Raise InputError unless `folder` is, or can be created as, a writable folder. Writes nothing."""
+    existing = folder
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir():
+        raise InputError(f"{folder}: cannot be created, {existing} is a file; choose another --out folder")
+    try:
+        with tempfile.TemporaryFile(dir=existing):
+            pass
+    except OSError as e:
+        raise InputError(f"{folder}: not writable ({e.strerror}); choose another --out folder") from None
+
+
+class ResultStore:
+    def __init__(self, folder: pathlib.Path):
+        self.folder = pathlib.Path(folder)
+        self.parts = self.folder / PARTS
+
+    def part_files(self) -> list[pathlib.Path]:
+        return sorted(self.parts.glob("part-*.parquet"))
+
+    def stored_ids(self) -> set[str]:
+        """Ids of the cells whose batch has been stored."""
+        return {i for path in self.part_files() for i in pd.read_parquet(path, columns=["cell_id"])["cell_id"]}
+
+    def read_resolved(self) -> dict | None:
+        path = self.folder / RESOLVED
+        return json.loads(path.read_text()) if path.exists() else None
+
+    @contextlib.contextmanager
+    def writing(self) -> Iterator[ResultStore]:
+        """Create the folder and hold its lock while a run writes; leftovers of a killed run go."""
+        self.parts.mkdir(parents=True, exist_ok=True)
+        with open(self.folder / ".lock", "w") as lock:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise InputError(
+                    f"{self.folder}: another sweep is writing here; wait for it or choose another --out folder"
+                ) from None
+            for leftover in [*self.parts.glob(_TEMPORARY + "*"), *self.folder.glob(_TEMPORARY + "*")]:
+                leftover.unlink()
+            yield self
+
+    def write_resolved(self, resolved: dict) -> None:
+        text = json.dumps(resolved, indent=2, default=str)
+        atomic_write(self.folder / RESOLVED, lambda path: path.write_text(text))
+
+    def write_batch(self, rows: pd.DataFrame) -> pathlib.Path:
+        """Store one finished batch's rows as a new part file."""
+        name = hashlib.sha256("\n".join(rows["cell_id"]).encode()).hexdigest()[:16]
+        path = self.parts / f"part-{name}.parquet"
+        atomic_write(path, lambda p: rows.to_parquet(p, index=False))
+        return path
+
+    def consolidate(self, order: Sequence[str]) -> pd.DataFrame:
+        """All stored rows of the cells `order` names, in that order, written to cells.parquet and .csv."""
+        stored = pd.concat([pd.read_parquet(p) for p in self.part_files()], ignore_index=True)
+        if stored["cell_id"].duplicated().any():
+            raise RuntimeError(f"{self.folder}: a cell is stored twice; two runs wrote here without the lock")
+        stored = stored.set_index("cell_id")
+        missing = pd.Index(order).difference(stored.index)
+        if len(missing):
+            raise RuntimeError(f"{self.folder}: {len(missing)} cells are not stored (e.g. {missing[0]})")
+        cells = stored.loc[list(order)].reset_index()
+        atomic_write(self.folder / f"{CELLS}.parquet", lambda p: cells.to_parquet(p, index=False))
+        atomic_write(self.folder / f"{CELLS}.csv", lambda p: cells.to_csv(p, index=False))
+        return cells

@@ -1,0 +1,237 @@
+"""The sweep engine: config -> cells -> fixed-size batches -> simulator -> result store -> report.
+
+`plan` validates everything (config, parameter values, output folder, resumability) and writes
+nothing; `execute` runs the cells not stored yet, batch by batch, on the local devices or a Ray
+cluster, storing each finished batch at once, then consolidates cells.csv/.parquet and the report.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.metadata
+import pathlib
+import statistics
+import subprocess
+import sys
+import time
+from typing import Any, Iterable, Iterator, Mapping
+
+import numpy as np
+import pandas as pd
+
+import slidebal
+from slidebal import devices, grid, plants, progress
+from slidebal.config import SweepConfig, check, load
+from slidebal.errors import InputError
+from slidebal.simulator import CORE_METRICS, Settings, Simulator
+from slidebal.store import ResultStore, check_writable
+
+VERSIONS = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy", "qpsolvers", "clarabel")
+
+# One batch's results: the batch, metric name -> (n,) array for its real cells, the backend that ran it.
+Result = tuple[grid.Batch, dict[str, np.ndarray], str]
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """A validated sweep, ready to run; nothing has been written yet."""
+
+    config: SweepConfig
+    simulator: Simulator
+    backend: str  # resolved: jax | cpu
+    cells: pd.DataFrame  # every cell of the sweep (grid.expand's columns)
+    todo: pd.DataFrame  # the cells not stored yet
+    batch_size: int  # config.batch_size rounded up to a multiple of the local device count
+    store: ResultStore
+
+    @property
+    def steps_per_cell(self) -> int:
+        s = self.config.settings
+        return round(s.duration / s.sim_dt)
+
+
+def plan(config: str | pathlib.Path | Mapping, overrides: Mapping[str, Any] = {}) -> Plan:
+    """Validate a config and its output folder; raises InputError on bad input, writes nothing."""
+    cfg = load(config, overrides)
+    simulator = plants.get_simulator(cfg.plant, cfg.backend)
+    missing = set(CORE_METRICS) - set(simulator.metrics)
+    if missing:
+        raise RuntimeError(f"simulator {simulator.name!r} lacks the core metrics {sorted(missing)}")
+    check(cfg, simulator.parameters, cfg.plant)
+    cells = grid.expand(cfg, simulator.parameters)
+    check_writable(cfg.out_dir)
+    store = ResultStore(cfg.out_dir)
+    _check_resumable(cfg, store)
+    todo = cells[~cells["cell_id"].isin(store.stored_ids())]
+    batch_size = grid.round_up(cfg.batch_size, devices.device_count())
+    return Plan(cfg, simulator, plants.resolve_backend(cfg.backend), cells, todo, batch_size, store)
+
+
+def _check_resumable(cfg: SweepConfig, store: ResultStore) -> None:
+    """Stored cells are only reused if they were simulated with the same plant and settings."""
+    previous = store.read_resolved()
+    if previous is None:
+        return
+    now = cfg.model_dump(mode="json", exclude_none=True)
+    for key in ("plant", "settings"):
+        if previous["config"][key] != now[key]:
+            raise InputError(
+                f"{store.folder}: holds cells of another sweep ({key} was {previous['config'][key]}, "
+                f"now {now[key]}); choose another --out folder, or delete {store.folder} to start over"
+            )
+
+
+def run_sweep(
+    config: str | pathlib.Path | Mapping,
+    *,
+    ray_address: str | None = None,
+    progress_bar: bool = True,
+    report: bool = True,
+    command: list[str] | None = None,
+    **overrides: Any,
+) -> pd.DataFrame:
+    """Run (or resume) a sweep and return its cells. Overrides are dotted config keys -> values."""
+    return execute(plan(config, overrides), ray_address, progress_bar, report, command)
+
+
+def execute(
+    plan: Plan,
+    ray_address: str | None = None,
+    progress_bar: bool = True,
+    report: bool = True,
+    command: list[str] | None = None,
+) -> pd.DataFrame:
+    """Run the plan's remaining cells; returns all cells, with df.attrs['timing'] of this run."""
+    settings = plan.config.simulator_settings()
+    batches = grid.batches(plan.todo, plan.simulator.parameters, plan.batch_size)
+    with plan.store.writing() as store:
+        resolved = provenance(plan, command)
+        store.write_resolved(resolved)
+        if ray_address:
+            from slidebal.ray_backend import run_on_ray
+
+            results = run_on_ray(ray_address, plan.config.plant, plan.config.backend, settings, batches)
+        else:
+            results = run_local(plan.simulator, plan.backend, settings, batches)
+        seconds = _store_all(plan, store, results, progress_bar)
+        timing = _timing(len(plan.todo), seconds, sequential=not ray_address)
+        cells = store.consolidate(plan.cells["cell_id"])
+        store.write_resolved(resolved | {"timing": timing})
+    if timing["compile_s"] is not None:
+        key = progress.machine_key(plan.config.plant, plan.backend)
+        progress.remember(key, len(plan.todo) * plan.steps_per_cell, timing["wall_s"], timing["compile_s"])
+    if report:
+        from slidebal.report import build_report
+
+        build_report(plan.store.folder)
+    cells.attrs["timing"] = timing
+    return cells
+
+
+def run_batch(simulator: Simulator, arrays: Mapping[str, np.ndarray], settings: Settings) -> dict[str, np.ndarray]:
+    """One simulator call on (n,) arrays, padded to a multiple of the local device count."""
+    n = len(next(iter(arrays.values())))
+    metrics = simulator.run(grid.pad(arrays, grid.round_up(n, devices.device_count())), settings)
+    missing = set(simulator.metrics) - set(metrics)
+    if missing:
+        raise RuntimeError(f"simulator {simulator.name!r} did not return the metrics {sorted(missing)}")
+    return {name: np.asarray(metrics[name])[:n] for name in simulator.metrics}
+
+
+def run_local(simulator: Simulator, backend: str, settings: Settings, batches: Iterable[grid.Batch]) -> Iterator[Result]:
+    for batch in batches:
+        yield batch, run_batch(simulator, batch.arrays, settings), backend
+
+
+def rows(result: Result) -> pd.DataFrame:
+    """The stored rows of a batch: its real cells (padding dropped), their metrics, the backend."""
+    batch, metrics, backend = result
+    n = len(batch.cells)
+    metric_columns = pd.DataFrame({name: values[:n] for name, values in metrics.items()})
+    table = pd.concat([batch.cells.reset_index(drop=True), metric_columns], axis=1)
+    return table.assign(backend=backend)
+
+
+def _store_all(plan: Plan, store: ResultStore, results: Iterable[Result], progress_bar: bool) -> list[float]:
+    """Store each batch as it finishes; returns the seconds [s] between consecutive stored batches."""
+    seconds = []
+    last = time.perf_counter()
+    with progress.bar(len(plan.cells), len(plan.cells) - len(plan.todo), plan.config.name, progress_bar) as shown:
+        for result in results:
+            store.write_batch(rows(result))
+            now = time.perf_counter()
+            seconds.append(now - last)
+            last = now
+            shown.update(len(result[0].cells))
+    return seconds
+
+
+def _timing(cells: int, seconds: list[float], sequential: bool) -> dict:
+    """cells run, wall time [s], rate [cells/s], and (for sequential batches) the first batch's extra
+    time over the median batch, i.e. compilation [s]."""
+    wall = sum(seconds)
+    compile_s = seconds[0] - statistics.median(seconds[1:]) if sequential and len(seconds) > 1 else None
+    rate = cells / wall if wall > 0 else None
+    return {"cells": cells, "batches": len(seconds), "wall_s": wall, "rate": rate, "compile_s": compile_s}
+
+
+def provenance(plan: Plan, command: list[str] | None) -> dict:
+    """What a results folder records about how it was made."""
+    return {
+        "config": plan.config.model_dump(mode="json", exclude_none=True),
+        "source": plan.config.source,
+        "overridden": list(plan.config.overridden),
+        "backend": plan.backend,
+        "cells": len(plan.cells),
+        "parameters": [dataclasses.asdict(p) for p in plan.simulator.parameters],
+        "metrics": list(plan.simulator.metrics),
+        "versions": {"slidebal": slidebal.__version__} | {name: _version(name) for name in VERSIONS},
+        "devices": devices.describe(),
+        "git_commit": _git_commit(),
+        "command": command if command is not None else sys.argv,
+    }
+
+
+def _version(package: str) -> str:
+    try:
+        return importlib.metadata.version(package)
+    except importlib.metadata.PackageNotFoundError:
+        return "not installed"
+
+
+def _git_commit() -> str:
+    """The checkout's HEAD, '+dirty' if files differ from it; 'unknown' outside a git checkout."""
+    here = pathlib.Path(slidebal.__file__).parent
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "status", "--porcelain"], cwd=here, capture_output=True, text=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+
+
+def describe(plan: Plan) -> str:
+    """The --dry-run report: cells, batches, devices and a time estimate."""
+    cfg, n_todo = plan.config, len(plan.todo)
+    n_batches = grid.round_up(n_todo, plan.batch_size) // plan.batch_size
+    axes = ", ".join(f"{name} x{len(values)}" for name, values in cfg.axes().items()) or "none"
+    cases = f"{len(cfg.case)} cases ({', '.join(c.name for c in cfg.case)}) x " if cfg.case else ""
+    seconds = progress.estimate(progress.machine_key(cfg.plant, plan.backend), n_todo * plan.steps_per_cell)
+    estimate = (
+        f"~{seconds:.0f} s on this machine (from its earlier runs)"
+        if seconds is not None
+        else f"unknown: no {cfg.plant}/{plan.backend} run measured on this machine yet (slidebal bench sweep measures one)"
+    )
+    with pd.option_context("display.max_rows", 20, "display.width", 160):
+        table = plan.cells.to_string(max_rows=20)
+    return "\n".join(
+        [
+            f"sweep {cfg.name}: plant {cfg.plant}, backend {plan.backend}, output {cfg.out_dir}",
+            f"cells: {len(plan.cells)} = {cases}grid {axes}; {len(plan.cells) - n_todo} already stored, {n_todo} to run",
+            f"batches: {n_batches} of {plan.batch_size} cells ({n_batches * plan.batch_size - n_todo} padding rows)",
+            f"devices: {', '.join(devices.describe())}",
+            f"steps: {plan.steps_per_cell} per cell ({cfg.settings.duration} s at {cfg.settings.sim_dt} s)",
+            f"time estimate: {estimate}",
+            table,
+        ]
+    )
