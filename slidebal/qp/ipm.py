@@ -97,10 +97,13 @@ def _residuals(pr: Problem, it: Iterate) -> Residuals:
     )
 
 
-def _weights(pr: Problem, it: Iterate):
-    """(W, e) of (M,): row weights W = z e with e = 1 / (s + z t / w) (t = 0 without elastic)."""
+def _weights(pr: Problem, it: Iterate, delta):
+    """(W, e) of (M,): row weights W = z e with e = 1 / (s + delta z + z t / w) (t = 0 without
+    elastic); the regularization delta caps W at 1 / delta."""
     n = pr.q.shape[0]
-    denominator = it.s if it.t is None else it.s + it.z * _pad_to_rows(it.t / it.w, n)
+    denominator = it.s + delta * it.z
+    if it.t is not None:
+        denominator = denominator + it.z * _pad_to_rows(it.t / it.w, n)
     e = pr.present / denominator
     return it.z * e, e
 
@@ -151,7 +154,7 @@ def _axpy(alpha, d: Iterate, it: Iterate) -> Iterate:
 
 
 def _mehrotra_step(pr: Problem, it: Iterate, res: Residuals, delta) -> Iterate:
-    W, e = _weights(pr, it)
+    W, e = _weights(pr, it, delta)
     f = kkt.factor(pr.P, pr.G, pr.A, W, delta, delta)
     mu = _complementarity(it) / _pair_count(pr)
     tw = None if it.t is None else it.t * it.w
@@ -174,7 +177,8 @@ def _shift_positive(v, present):
 
 def _initial_iterate(pr: Problem, delta, elastic, warm_x, warm_z) -> Iterate:
     """The minimizer of 1/2 x^T P x + q^T x + 1/2 |C x - d|^2 over A x = b, with s = d - C x and
-    z = -s, both shifted positive (CVXOPT's start); a warm start replaces x and z_G."""
+    z = -s, both shifted positive (CVXOPT's start); a warm start replaces x and z_G. Elastic rows
+    start centred with no residual in z + w = penalty."""
     m, n = pr.G.shape
     f = kkt.factor(pr.P, pr.G, pr.A, pr.present, delta, delta)
     x, y = kkt.solve(f, -pr.q + kkt.stack_transpose(pr.G, pr.present * pr.d), pr.b)
@@ -186,7 +190,11 @@ def _initial_iterate(pr: Problem, delta, elastic, warm_x, warm_z) -> Iterate:
     z = pr.present * _shift_positive(z, pr.present)
     if not elastic:
         return Iterate(x, s, z, y, None, None)
-    return Iterate(x, s, z, y, jnp.ones(m, x.dtype), jnp.ones(m, x.dtype))
+    # on G rows: z <= penalty / 2, w = penalty - z (no elastic dual residual), t w = mean s z
+    z = z.at[:m].set(jnp.minimum(z[:m], 0.5 * pr.penalty))
+    w = pr.penalty - z[:m]
+    t = jnp.vdot(s, z) / _pair_count(pr) / w
+    return Iterate(x, s, z, y, t, w)
 
 
 def _classify(pr: Problem, it: Iterate, res: Residuals, tol, tol_inf):

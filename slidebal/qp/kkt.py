@@ -10,8 +10,9 @@ inequality multipliers from the Newton system leaves, with row weights W (M,) >=
 
 H is factored by Cholesky (n is small); equalities go through the Schur complement
 S = A H^-1 A^T + delta_d I (p, p), also by Cholesky. The small regularizations delta_p,
-delta_d keep both factorizations defined for a singular P, rank-deficient A or duplicate rows;
-the interior-point residuals are computed without them, so they only perturb the step.
+delta_d (and the cap W <= 1 / delta of ipm.py) keep both factorizations defined and accurate
+enough for a singular P, rank-deficient A, duplicate rows and float32; the interior-point
+residuals are computed without them, so they only perturb the step.
 """
 
 from typing import NamedTuple

@@ -32,7 +32,7 @@ def solve_qp(P, q, G=None, h=None, A=None, b=None, lb=None, ub=None, *,
       max_iter: iteration cap (each iteration: one Cholesky, two solves).
       tol: relative tolerance on residuals and complementarity; default 1e-8 (float64), 1e-5 (float32).
       tol_inf: tolerance of the infeasibility certificates; default tol.
-      regularization: delta of kkt.py; default 1e-10 (float64), 1e-7 (float32).
+      regularization: delta of kkt.py and ipm.py; default 1e-9 (float64), 1e-5 (float32).
       elastic: relax G x <= h to G x <= h + t, t >= 0, at cost penalty * sum(t), so every problem
         with a bounded objective has a solution; `Solution.elastic_slack` reports max t.
       warm_start: (x0, z0) of shapes (n,), (m,), or None for the built-in starting point.
@@ -46,7 +46,7 @@ def solve_qp(P, q, G=None, h=None, A=None, b=None, lb=None, ub=None, *,
     tol = default_tolerance(dtype) if tol is None else tol
     tol_inf = tol if tol_inf is None else tol_inf
     if regularization is None:
-        regularization = 1e-10 if jnp.finfo(dtype).bits == 64 else 1e-7
+        regularization = 1e-9 if jnp.finfo(dtype).bits == 64 else 1e-5
     values = [None if v is None else jnp.asarray(v, dtype) for v in values]
     options = [jnp.asarray(o, dtype) for o in (tol, tol_inf, regularization, penalty)]
 
