@@ -4,7 +4,7 @@ Each instance is a linear inverted pendulum (COM at height HEIGHT over a point f
 an ankle torque, i.e. a ZMP bounded by a rectangular foot. Two "controllers" pick an acceleration
 command for the COM; the torque that realises it assumes the nominal mass, so `mass_error` (true
 mass / nominal) leaves part of gravity uncompensated:
-  - "static":  PD with stiffness static_com_kp [N/m] and damping ratio static_com_kd_ratio;
+  - "static":  PD with stiffness static_com_kp [N/m] and damping static_com_kd_ratio x stiffness;
   - "sliding": a stiffer PD plus (if `sliding` = 1) a saturated sliding-surface term that fights the
     model error, and a wider reach (CMP beyond the foot, as with hip angular momentum).
 Only +, -, *, /, sqrt, clip and comparisons are used, so results are bit-identical however the batch
@@ -42,8 +42,8 @@ PARAMETERS = (
     Parameter("dy", 0.0, "m", "initial COM displacement, left", -0.5, 0.5),
     Parameter("controller", 0, "", "balance controller", choices=CONTROLLERS),
     Parameter("sliding", 1.0, "-", "sliding controller: 1 = sliding term on, 0 = off", 0.0, 1.0),
-    Parameter("static_com_kp", 400.0, "N/m", "static controller: COM stiffness", 1.0, 1e5),
-    Parameter("static_com_kd_ratio", 0.7, "-", "static controller: damping ratio", 0.0, 10.0),
+    Parameter("static_com_kp", 1000.0, "N/m", "static controller: COM stiffness", 1.0, 1e5),
+    Parameter("static_com_kd_ratio", 0.3, "s", "static controller: COM damping / stiffness", 0.0, 10.0),
     Parameter("mass_error", 1.0, "-", "true mass / the controller's nominal mass", 0.2, 5.0),
 )
 METRICS = CORE_METRICS + ("max_com_error", "final_com_error")
@@ -52,7 +52,7 @@ METRICS = CORE_METRICS + ("max_com_error", "final_com_error")
 def _command(p: dict[str, jax.Array], pos: jax.Array, vel: jax.Array) -> jax.Array:
     """(B, 2) COM acceleration command [m/s^2] of each instance's controller."""
     kp = (p["static_com_kp"] / MASS)[:, None]  # [1/s^2]
-    kd = 2.0 * p["static_com_kd_ratio"][:, None] * jnp.sqrt(kp)  # [1/s]
+    kd = p["static_com_kd_ratio"][:, None] * kp  # [1/s]
     static = -kp * pos - kd * vel
     surface = jnp.clip((vel + SLIDING_LAMBDA * pos) / SLIDING_PHI, -1.0, 1.0)
     sliding = -SLIDING_KP * pos - SLIDING_KD * vel - p["sliding"][:, None] * SLIDING_GAIN * surface

@@ -14,6 +14,7 @@ import statistics
 import subprocess
 import sys
 import time
+import types
 from typing import Any, Iterable, Iterator, Mapping
 
 import numpy as np
@@ -210,6 +211,12 @@ def _git_commit() -> str:
     return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
 
 
+def _readable(seconds: float) -> str:
+    if seconds < 90:
+        return f"{seconds:.1f} s"
+    return f"{seconds / 60:.1f} min" if seconds < 5400 else f"{seconds / 3600:.1f} h"
+
+
 def describe(plan: Plan) -> str:
     """The --dry-run report: cells, batches, devices and a time estimate."""
     cfg, n_todo = plan.config, len(plan.todo)
@@ -218,7 +225,7 @@ def describe(plan: Plan) -> str:
     cases = f"{len(cfg.case)} cases ({', '.join(c.name for c in cfg.case)}) x " if cfg.case else ""
     seconds = progress.estimate(progress.machine_key(cfg.plant, plan.backend), n_todo * plan.steps_per_cell)
     estimate = (
-        f"~{seconds:.0f} s on this machine (from its earlier runs)"
+        f"~{_readable(seconds)} on this machine (from its earlier runs)"
         if seconds is not None
         else f"unknown: no {cfg.plant}/{plan.backend} run measured on this machine yet (slidebal bench sweep measures one)"
     )
@@ -235,3 +242,14 @@ def describe(plan: Plan) -> str:
             table,
         ]
     )
+
+
+class _CallableModule(types.ModuleType):
+    """`slidebal.sweep` is both this module and the API function `slidebal.sweep(config, **overrides)`:
+    importing this module rebinds the package's attribute to the module, so the module is callable."""
+
+    def __call__(self, config: str | pathlib.Path | Mapping, **overrides: Any) -> pd.DataFrame:
+        return run_sweep(config, **overrides)
+
+
+sys.modules[__name__].__class__ = _CallableModule

@@ -1,0 +1,211 @@
+"""The report of a sweep folder, rebuilt from its files alone (cells.parquet or cells.csv, and
+config.resolved.json if present): PNG figures and a one-page report.html.
+
+- basin.png: success rate over dx x dy, one panel per controller, the support polygon drawn on,
+  with each panel's basin area [m^2] (success rate x cell area, summed) and the sliding/static ratio;
+- settle_time.png: mean settle time of the successful cells over dx x dy, same panels;
+- success_vs_<parameter>.png: success rate against each other varied parameter with >= 3 values
+  (e.g. mass_error), one line per combination of the varied parameters with few values
+  (controller, sliding on/off); the map and curves average over whatever else varies.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import pathlib
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
+
+from slidebal.errors import InputError
+from slidebal.store import CELLS, RESOLVED
+
+MAP = ("dx", "dy")  # [m] the basin map's axes
+PANEL = "controller"
+RATIO = ("sliding", "static")  # basin area ratio reported as RATIO[0] / RATIO[1]
+FEW = 4  # a varied parameter with at most this many values splits curves into lines
+REPORT = "report.html"
+
+
+def support_polygon() -> tuple[float, float, float, float]:
+    """(x_min, x_max, y_min, y_max) [m] of the stance foot, ankle at the origin: the biped model's
+    if it imports, else the paper's constants."""
+    try:
+        from slidebal.params import BipedParams
+    except ImportError:
+        return (-0.046, 0.220, -0.048, 0.048)
+    return BipedParams().support_polygon()
+
+
+def read(folder: pathlib.Path) -> tuple[pd.DataFrame, dict]:
+    """The cells of a sweep folder and its resolved config ({} if absent)."""
+    folder = pathlib.Path(folder)
+    parquet, csv = folder / f"{CELLS}.parquet", folder / f"{CELLS}.csv"
+    if parquet.exists():
+        cells = pd.read_parquet(parquet)
+    elif csv.exists():
+        cells = pd.read_csv(csv)
+    else:
+        raise InputError(
+            f"{folder}: has no {parquet.name} or {csv.name}; run `slidebal sweep` into it first "
+            "(a killed sweep resumes when run again)"
+        )
+    resolved = folder / RESOLVED
+    return cells, json.loads(resolved.read_text()) if resolved.exists() else {}
+
+
+def varied(cells: pd.DataFrame, resolved: dict) -> list[str]:
+    """The parameter columns with more than one value, in table order."""
+    parameters = {p["name"] for p in resolved.get("parameters", [])}
+    candidates = [c for c in cells.columns if c in parameters] if parameters else list(cells.columns)
+    return [c for c in candidates if cells[c].nunique() > 1 and c not in ("cell_id", "backend")]
+
+
+def _units(resolved: dict) -> dict[str, str]:
+    return {p["name"]: p["unit"] for p in resolved.get("parameters", [])}
+
+
+def _label(name: str, units: dict[str, str]) -> str:
+    return f"{name} [{units[name]}]" if units.get(name) else name
+
+
+def _edges(values: np.ndarray) -> np.ndarray:
+    """Cell edges around sorted grid values (midpoints; the end cells as wide as their neighbours)."""
+    middle = (values[1:] + values[:-1]) / 2
+    return np.concatenate([[2 * values[0] - middle[0]], middle, [2 * values[-1] - middle[-1]]])
+
+
+def _panels(cells: pd.DataFrame) -> list[tuple[str, pd.DataFrame]]:
+    if PANEL not in cells:
+        return [("all cells", cells)]
+    return [(str(name), group) for name, group in cells.groupby(PANEL, sort=False)]
+
+
+def _map(cells: pd.DataFrame, metric: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(dx values, dy values, (n_dy, n_dx) mean of metric) over the cells of one panel."""
+    table = cells.groupby(list(MAP))[metric].mean().unstack(MAP[0])
+    return table.columns.to_numpy(float), table.index.to_numpy(float), table.to_numpy(float)
+
+
+def basin_areas(cells: pd.DataFrame) -> dict[str, float]:
+    """Panel name -> area [m^2] of its basin: sum over dx x dy cells of success rate x cell area."""
+    areas = {}
+    for name, group in _panels(cells):
+        xs, ys, rate = _map(group.assign(success=group["success"].astype(float)), "success")
+        widths = np.outer(np.diff(_edges(ys)), np.diff(_edges(xs)))  # (n_dy, n_dx) [m^2]
+        areas[name] = float(np.nansum(rate * widths))
+    return areas
+
+
+def _map_figure(cells: pd.DataFrame, metric: str, title: str, units: dict, color_label: str, vmax=None) -> Figure:
+    panels = _panels(cells.assign(**{metric: cells[metric].astype(float)}))
+    figure = Figure(figsize=(4.2 * len(panels) + 1, 4), layout="constrained")
+    axes = figure.subplots(1, len(panels), squeeze=False)[0]
+    x_min, x_max, y_min, y_max = support_polygon()
+    for ax, (name, group) in zip(axes, panels):
+        xs, ys, values = _map(group, metric)
+        mesh = ax.pcolormesh(_edges(xs), _edges(ys), values, vmin=0, vmax=vmax, cmap="viridis")
+        ax.add_patch(Rectangle((x_min, y_min), x_max - x_min, y_max - y_min, fill=False, ec="white", lw=1.5, ls="--"))
+        ax.set(title=name, xlabel=_label(MAP[0], units), ylabel=_label(MAP[1], units), aspect="equal")
+    figure.colorbar(mesh, ax=list(axes), label=color_label)
+    figure.suptitle(title)
+    return figure
+
+
+def _curve_figures(cells: pd.DataFrame, names: list[str], units: dict) -> dict[str, Figure]:
+    """success_vs_<p>.png for each varied parameter p but dx, dy with >= 3 values."""
+    figures = {}
+    splitting = [n for n in names if cells[n].nunique() <= FEW]
+    for x in [n for n in names if n not in MAP and cells[n].nunique() >= 3]:
+        lines = [n for n in splitting if n != x]
+        figure = Figure(figsize=(5.5, 3.8), layout="constrained")
+        ax = figure.subplots()
+        groups = cells.groupby(lines, sort=False) if lines else [((), cells)]
+        for key, group in groups:
+            key = key if isinstance(key, tuple) else (key,)
+            rate = group.groupby(x)["success"].mean()
+            label = ", ".join(f"{n}={v}" for n, v in zip(lines, key)) or "all cells"
+            ax.plot(rate.index, rate.to_numpy(float), marker="o", label=label)
+        ax.set(xlabel=_label(x, units), ylabel="success rate", ylim=(-0.03, 1.03), title=f"success rate vs {x}")
+        ax.legend(fontsize=8)
+        figures[f"success_vs_{x}.png"] = figure
+    return figures
+
+
+def summary(cells: pd.DataFrame, has_map: bool) -> pd.DataFrame:
+    """One row per panel (and case, if any): cells, success and fall rates, median settle time, worst margin."""
+    keys = [k for k in ("case", PANEL) if k in cells]
+    grouped = cells.groupby(keys, sort=False) if keys else cells.groupby(lambda _: "all cells")
+    table = grouped.agg(
+        **{
+            "cells": ("success", "size"),
+            "success rate": ("success", "mean"),
+            "fall rate": ("fell", "mean"),
+            "median settle time [s]": ("settle_time", "median"),
+            "min FRI margin": ("min_fri_margin", "min"),
+        }
+    )
+    if has_map and "case" not in cells:
+        table["basin area [m^2]"] = pd.Series(basin_areas(cells))
+    return table
+
+
+def build_report(folder: pathlib.Path) -> pathlib.Path:
+    """Write the figures and report.html of a sweep folder; returns the HTML's path."""
+    folder = pathlib.Path(folder)
+    cells, resolved = read(folder)
+    names, units = varied(cells, resolved), _units(resolved)
+    has_map = all(m in names for m in MAP)
+    figures = _curve_figures(cells, names, units)
+    notes = []
+    if has_map:
+        others = [n for n in names if n not in (*MAP, PANEL)]
+        mean_over = f" (mean over {', '.join(others)})" if others else ""
+        figures["basin.png"] = _map_figure(cells, "success", f"basin of attraction{mean_over}", units, "success rate", 1)
+        settled = cells[cells["success"].astype(bool)]
+        figures["settle_time.png"] = _map_figure(
+            cells.assign(settle_time=cells["settle_time"].where(cells["success"].astype(bool))),
+            "settle_time",
+            f"settle time of successful cells{mean_over}",
+            units,
+            "settle time [s]",
+            settled["settle_time"].max() if len(settled) else None,
+        )
+        areas = basin_areas(cells)
+        if all(name in areas for name in RATIO) and areas[RATIO[1]] > 0:
+            notes.append(f"basin area ratio {RATIO[0]}/{RATIO[1]}: {areas[RATIO[0]] / areas[RATIO[1]]:.2f}")
+    for name, figure in figures.items():
+        figure.savefig(folder / name, dpi=110)
+    title = resolved.get("config", {}).get("name", folder.name)
+    page = _html(title, summary(cells, has_map), notes, list(figures), resolved)
+    (folder / REPORT).write_text(page)
+    return folder / REPORT
+
+
+def _html(title: str, table: pd.DataFrame, notes: list[str], figures: list[str], resolved: dict) -> str:
+    config = resolved.get("config", {})
+    facts = {
+        "plant": config.get("plant"),
+        "backend": resolved.get("backend"),
+        "devices": ", ".join(resolved.get("devices", [])),
+        "git commit": resolved.get("git_commit"),
+        "command": " ".join(resolved.get("command", [])),
+        "settings": json.dumps(config.get("settings")),
+        "versions": ", ".join(f"{k} {v}" for k, v in resolved.get("versions", {}).items()),
+    }
+    rows = "".join(f"<tr><th>{k}</th><td>{html.escape(str(v))}</td></tr>" for k, v in facts.items() if v)
+    images = "".join(f'<figure><img src="{f}" alt="{f}"><figcaption>{f}</figcaption></figure>' for f in figures)
+    return f"""<!doctype html>
+<html><head><meta charset="utf-8"><title>slidebal sweep {html.escape(title)}</title>
+<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}} table{{border-collapse:collapse}}
+td,th{{border:1px solid #ccc;padding:2px 8px;text-align:left}} img{{max-width:100%}}</style></head>
+<body><h1>Sweep {html.escape(title)}</h1>
+<h2>Summary</h2>{table.to_html(float_format=lambda v: f"{v:.4g}")}
+{"".join(f"<p>{html.escape(n)}</p>" for n in notes)}
+<h2>Figures</h2>{images or "<p>no figures: no dx x dy grid or parameter with 3+ values varies</p>"}
+<h2>Provenance</h2><table>{rows}</table>
+</body></html>
+"""
