@@ -1,0 +1,62 @@
+"""Shared fixtures."""
+
+import os
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+REPO = pathlib.Path(__file__).resolve().parent.parent
+
+# A small fake-plant sweep: 5 x 3 x 2 = 30 cells in 4 batches of 8 (the last padded).
+FAKE_SWEEP = """
+name = "tiny"
+plant = "fake"
+batch_size = 8
+[settings]
+duration = 1.0
+[grid]
+dx = {start = -0.1, stop = 0.3, step = 0.1}
+dy = [-0.06, 0.0, 0.06]
+controller = ["sliding", "static"]
+"""
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path_factory, monkeypatch):
+    """Measured rates (slidebal.progress) go to a temporary cache, not the user's."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path_factory.mktemp("cache")))
+
+
+@pytest.fixture
+def fake_sweep(tmp_path) -> pathlib.Path:
+    """Path of a small fake-plant sweep config (FAKE_SWEEP) in a temporary folder."""
+    path = tmp_path / "tiny.toml"
+    path.write_text(FAKE_SWEEP)
+    return path
+
+
+@pytest.fixture
+def write_config(tmp_path):
+    """write_config(text, name='x.toml') -> path of a config file holding `text`."""
+
+    def write(text: str, name: str = "x.toml") -> pathlib.Path:
+        path = tmp_path / name
+        path.write_text(text)
+        return path
+
+    return write
+
+
+@pytest.fixture
+def run_python():
+    """run_python(code, env=...) -> CompletedProcess of `python -c code` run from the repo root."""
+
+    def run(code: str, env: dict | None = None, **kwargs) -> subprocess.CompletedProcess:
+        environment = os.environ | {"PYTHONPATH": str(REPO)} | (env or {})
+        return subprocess.run(
+            [sys.executable, "-c", code], cwd=REPO, env=environment, capture_output=True, text=True, **kwargs
+        )
+
+    return run

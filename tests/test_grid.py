@@ -1,0 +1,64 @@
+import numpy as np
+import pytest
+
+from slidebal import config, fake, grid
+from slidebal.errors import InputError
+
+AXES = {"dx": [-0.1, 0.0, 0.2], "dy": {"start": -0.05, "stop": 0.05, "num": 3}, "controller": ["sliding", "static"]}
+
+
+def cells_of(table: dict, cases: list | None = None):
+    return grid.expand(config.load({"grid": table, "case": cases or []}), fake.PARAMETERS)
+
+
+def test_expansion_is_the_cartesian_product_with_defaults_filled():
+    cells = cells_of(AXES)
+    assert len(cells) == 3 * 3 * 2
+    assert list(cells.columns) == ["cell_id"] + [p.name for p in fake.PARAMETERS]
+    assert set(cells["controller"]) == {"sliding", "static"}
+    assert (cells["mass_error"] == 1.0).all() and cells["cell_id"].is_unique
+
+
+def test_cases_cross_the_grid_and_are_named():
+    cases = [{"name": "lateral", "dx": 0.0, "dy": 0.07}, {"name": "forward", "dx": 0.25, "dy": 0.0}]
+    cells = cells_of({"controller": ["sliding", "static"]}, cases)
+    assert list(cells["case"]) == ["lateral", "lateral", "forward", "forward"]
+    assert list(cells["dx"]) == [0.0, 0.0, 0.25, 0.25]
+
+
+def test_ids_do_not_depend_on_grid_order():
+    reordered = {"controller": ["static", "sliding"], "dy": [0.05, 0.0, -0.05], "dx": [0.2, -0.1, 0.0]}
+    by_id = lambda cells: cells.set_index("cell_id").sort_index()[["dx", "dy", "controller"]]
+    assert by_id(cells_of(AXES)).equals(by_id(cells_of(reordered)))
+
+
+def test_ids_are_canonical():
+    assert grid.cell_id({"dx": 0.1 + 0.2, "c": "a"}) == grid.cell_id({"c": "a", "dx": 0.3})
+    assert grid.cell_id({"dx": -0.0}) == grid.cell_id({"dx": 0}) != grid.cell_id({"dx": 1e-9})
+
+
+def test_ids_are_pinned_across_processes_and_machines(run_python):
+    # A change here re-runs every stored cell of every results folder: only change it on purpose.
+    values = {"dx": 0.1, "dy": -0.05, "controller": "static"}
+    assert grid.cell_id(values) == "19ff95492e62"
+    other = run_python(f"from slidebal import grid; print(grid.cell_id({values!r}))", env={"PYTHONHASHSEED": "7"})
+    assert other.stdout.strip() == "19ff95492e62", other.stderr
+
+
+def test_coinciding_cells_are_an_input_error():
+    with pytest.raises(InputError, match="grid: 2 cells share their parameter values"):
+        cells_of({"dx": [0.1, 0.1]})
+
+
+def test_batches_are_fixed_size_and_padded_with_a_real_cell():
+    cells = cells_of(AXES)  # 18 cells
+    batches = list(grid.batches(cells, fake.PARAMETERS, 8))
+    assert [len(b.cells) for b in batches] == [8, 8, 2]
+    assert all(len(v) == 8 for b in batches for v in b.arrays.values())
+    last = batches[-1]
+    real = grid.to_arrays(cells.iloc[16:], fake.PARAMETERS)
+    for name, values in last.arrays.items():
+        np.testing.assert_array_equal(values, np.concatenate([real[name], np.repeat(real[name][-1:], 6)]))
+    assert last.arrays["controller"].dtype == np.int32
+    assert list(last.arrays["controller"][:2]) == [fake.CONTROLLERS.index(c) for c in cells["controller"].iloc[16:]]
+    assert list(np.concatenate([b.cells["cell_id"] for b in batches])) == list(cells["cell_id"])

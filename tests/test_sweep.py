@@ -1,0 +1,173 @@
+import json
+import math
+
+import pandas as pd
+import pytest
+
+import slidebal
+import slidebal.sweep as sweep  # the module (`from slidebal import sweep` may give the package's function)
+from slidebal import fake, progress, store
+from slidebal.errors import InputError
+
+CELLS, BATCH = 30, 8  # the fake_sweep fixture's size
+
+
+class Killed(Exception):
+    """Stands for the process dying at that point."""
+
+
+def run(config, out, **overrides) -> pd.DataFrame:
+    return sweep.run_sweep(config, out=str(out), progress_bar=False, report=False, **overrides)
+
+
+@pytest.fixture
+def reference(fake_sweep, tmp_path) -> pd.DataFrame:
+    return run(fake_sweep, tmp_path / "reference")
+
+
+def stored_ids(folder) -> list[str]:
+    return [i for p in store.ResultStore(folder).part_files() for i in pd.read_parquet(p)["cell_id"]]
+
+
+def test_rows_have_the_promised_columns(fake_sweep, tmp_path):
+    cells = sweep.run_sweep(fake_sweep, out=str(tmp_path / "out"), progress_bar=False)
+    core = ["cell_id", "controller", "dx", "dy", "success", "fell", "fall_time", "settle_time", "min_fri_margin"]
+    assert set(core + [p.name for p in fake.PARAMETERS] + list(fake.METRICS) + ["backend"]) == set(cells.columns)
+    assert len(cells) == CELLS and cells["cell_id"].is_unique
+    assert set(cells["controller"]) == {"sliding", "static"} and set(cells["backend"]) == {"cpu"}
+    assert cells["success"].any() and not cells["success"].all()
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "out" / "cells.parquet"), cells)
+    assert len(pd.read_csv(tmp_path / "out" / "cells.csv")) == CELLS
+    resolved = json.loads((tmp_path / "out" / "config.resolved.json").read_text())
+    assert {"config", "versions", "devices", "git_commit", "command", "timing"} <= set(resolved)
+    assert {"slidebal", "jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy", "qpsolvers", "clarabel"} <= set(resolved["versions"])
+    assert resolved["timing"]["cells"] == CELLS
+    assert (tmp_path / "out" / "report.html").exists()
+
+
+def test_the_package_function_runs_sweeps_from_mappings(tmp_path):
+    table = {"plant": "fake", "settings": {"duration": 1.0}, "grid": {"dx": [0.0, 0.1], "controller": ["static"]}}
+    first = slidebal.sweep(table, out=str(tmp_path / "a"), report=False, progress_bar=False)
+    again = slidebal.sweep(table, out=str(tmp_path / "b"), report=False, progress_bar=False)  # module imported now
+    pd.testing.assert_frame_equal(first, again)
+    assert list(first["dx"]) == [0.0, 0.1]
+
+
+def _fail_on_call(monkeypatch, owner, name, call: int, before: bool = True):
+    """Make owner.name raise Killed on its `call`-th call (before or after doing its work)."""
+    original = getattr(owner, name)
+    count = {"n": 0}
+
+    def wrapped(*args, **kwargs):
+        count["n"] += 1
+        if count["n"] == call and before:
+            raise Killed(name)
+        result = original(*args, **kwargs)
+        if count["n"] == call:
+            raise Killed(name)
+        return result
+
+    monkeypatch.setattr(owner, name, wrapped)
+
+
+def _temporary_written_then_killed(monkeypatch, filename_start: str, call: int):
+    """atomic_write of files named filename_start*: on the call-th, write the temporary file, then die."""
+    original = store.atomic_write
+    count = {"n": 0}
+
+    def atomic_write(path, write):
+        if path.name.startswith(filename_start):
+            count["n"] += 1
+            if count["n"] == call:
+                write(path.with_name(store._TEMPORARY + path.name))
+                raise Killed(path.name)
+        return original(path, write)
+
+    monkeypatch.setattr(store, "atomic_write", atomic_write)
+
+
+KILLS = {
+    "in the simulator, 3rd batch": lambda m: _fail_on_call(m, fake.FakeSimulator, "run", 3),
+    "part file half written": lambda m: _temporary_written_then_killed(m, "part-", 2),
+    "part file renamed, not yet counted": lambda m: _fail_on_call(m, store.ResultStore, "write_batch", 2, before=False),
+    "last part renamed": lambda m: _fail_on_call(m, store.ResultStore, "write_batch", 4, before=False),
+    "resolved config half written": lambda m: _temporary_written_then_killed(m, "config.resolved", 1),
+    "cells.parquet written, cells.csv not": lambda m: _temporary_written_then_killed(m, "cells.csv", 1),
+    "final resolved config": lambda m: _fail_on_call(m, store.ResultStore, "write_resolved", 2),
+    "after consolidation": lambda m: _fail_on_call(m, progress, "remember", 1),
+}
+
+
+@pytest.mark.parametrize("kill", KILLS, ids=list(KILLS))
+def test_resume_after_a_kill_gives_the_uninterrupted_rows(fake_sweep, tmp_path, reference, monkeypatch, kill):
+    out = tmp_path / "out"
+    with monkeypatch.context() as patched:
+        KILLS[kill](patched)
+        with pytest.raises(Killed):
+            run(fake_sweep, out)
+    before = len(stored_ids(out))
+    calls = {"n": 0}
+    original = fake.FakeSimulator.run
+    monkeypatch.setattr(fake.FakeSimulator, "run", lambda *a: calls.update(n=calls["n"] + 1) or original(*a))
+    resumed = run(fake_sweep, out)
+    pd.testing.assert_frame_equal(resumed, reference)
+    ids = stored_ids(out)
+    assert len(ids) == CELLS == len(set(ids)), "a cell was lost or stored twice"
+    assert calls["n"] == math.ceil((CELLS - before) / BATCH), "resume redid stored cells"
+    assert not list(out.rglob(store._TEMPORARY + "*"))
+
+
+@pytest.mark.parametrize("when", ["after_temporary", "after_rename"])
+def test_resume_after_sigkill_of_a_real_process(fake_sweep, tmp_path, reference, run_python, when):
+    out = tmp_path / "out"
+    code = f"""
+import os, signal
+from slidebal import store
+from slidebal.sweep import run_sweep
+original, count = store.atomic_write, [0]
+def atomic_write(path, write):
+    if path.name.startswith("part-"):
+        count[0] += 1
+        if count[0] == 3 and {when!r} == "after_temporary":
+            write(path.with_name(store._TEMPORARY + path.name))
+            os.kill(os.getpid(), signal.SIGKILL)
+    original(path, write)
+    if count[0] == 3:
+        os.kill(os.getpid(), signal.SIGKILL)
+store.atomic_write = atomic_write
+run_sweep({str(fake_sweep)!r}, out={str(out)!r}, progress_bar=False)
+"""
+    killed = run_python(code)
+    assert killed.returncode == -9, killed.stderr
+    assert len(stored_ids(out)) == (2 if when == "after_temporary" else 3) * BATCH
+    pd.testing.assert_frame_equal(run(fake_sweep, out), reference)
+    assert sorted(stored_ids(out)) == sorted(reference["cell_id"])
+
+
+def test_sharding_over_four_devices_gives_the_same_rows(fake_sweep, tmp_path, reference, run_python):
+    out = tmp_path / "four"
+    code = f"""
+from slidebal import devices
+from slidebal.sweep import execute, plan
+assert devices.device_count() == 4, devices.device_count()
+planned = plan({str(fake_sweep)!r}, {{"out": {str(out)!r}, "batch_size": 6}})
+assert planned.batch_size == 8, planned.batch_size
+execute(planned, progress_bar=False, report=False)
+"""
+    result = run_python(code, env={"XLA_FLAGS": "--xla_force_host_platform_device_count=4"})
+    assert result.returncode == 0, result.stderr
+    assert len(json.loads((out / "config.resolved.json").read_text())["devices"]) == 4
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "cells.parquet"), reference)
+
+
+def test_a_grown_grid_reuses_the_stored_cells(fake_sweep, tmp_path, reference):
+    out = tmp_path / "out"
+    run(fake_sweep, out, **{"grid.controller": ["static"]})
+    assert sweep.plan(fake_sweep, {"out": str(out)}).todo["controller"].eq("sliding").all()
+    pd.testing.assert_frame_equal(run(fake_sweep, out), reference)
+
+
+def test_resuming_with_other_settings_is_refused(fake_sweep, tmp_path):
+    run(fake_sweep, tmp_path / "out", **{"grid.controller": ["static"]})
+    with pytest.raises(InputError, match="holds cells of another sweep .settings was"):
+        run(fake_sweep, tmp_path / "out", **{"settings.duration": 2.0})
