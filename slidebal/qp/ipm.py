@@ -17,10 +17,12 @@ primal and dual (the QP couples them through P). The problem is equilibrated fir
 
 Termination, tested on each iterate (relative to the problem's scale):
 - SOLVED: primal residual, dual residual and complementarity s^T z all below tol;
-- PRIMAL_INFEASIBLE: the multipliers approach a Farkas certificate, d^T z + b^T y < 0 and
-  |C^T z + A^T y| <= tol_inf * |d^T z + b^T y| (the multipliers diverge on infeasible data);
-- DUAL_INFEASIBLE: x approaches a direction of unbounded descent, q^T x < 0 and
-  |P x|, (C x)_+, |A x| <= tol_inf * |q^T x|;
+- PRIMAL_INFEASIBLE: the multipliers, or their last Newton direction, approach a Farkas
+  certificate, d^T z + b^T y < 0 and |C^T z + A^T y| <= tol_inf * |d^T z + b^T y| (on
+  infeasible data the multipliers diverge, then stall, while the direction keeps pointing at
+  the certificate);
+- DUAL_INFEASIBLE: x, or its last direction, approaches a direction of unbounded descent,
+  q^T x < 0 and |P x|, (C x)_+, |A x| <= tol_inf * |q^T x|;
 - NUMERICAL_ERROR: a step produced a non-finite value (the last finite iterate is kept);
 - MAX_ITER otherwise after max_iter iterations.
 The loop is a lax.while_loop on "some member still running": under jax.vmap it runs until the
@@ -75,9 +77,10 @@ class Problem(NamedTuple):
     penalty: Optional[jnp.ndarray]  # (m,) elastic penalty per scaled row, None unless elastic
 
 
-def default_tolerance(dtype) -> float:
-    """Relative tolerance for SOLVED: 1e-8 in float64, 1e-5 in float32."""
-    return 1e-8 if jnp.finfo(dtype).bits == 64 else 1e-5
+def default_tolerances(dtype) -> tuple[float, float]:
+    """(tol, tol_inf): 1e-8 and 1e-8 in float64; 1e-5 and 1e-4 in float32, where the
+    certificates of infeasibility stall near 1e-5."""
+    return (1e-8, 1e-8) if jnp.finfo(dtype).bits == 64 else (1e-5, 1e-4)
 
 
 def _pad_to_rows(v_G, n):  # (m,) -> (M,) zeros on the bound rows
@@ -153,7 +156,8 @@ def _axpy(alpha, d: Iterate, it: Iterate) -> Iterate:
     return jax.tree.map(lambda v, dv: v + alpha * dv, it, d)
 
 
-def _mehrotra_step(pr: Problem, it: Iterate, res: Residuals, delta) -> Iterate:
+def _mehrotra_step(pr: Problem, it: Iterate, res: Residuals, delta):
+    """(next iterate, the Newton direction taken)."""
     W, e = _weights(pr, it, delta)
     f = kkt.factor(pr.P, pr.G, pr.A, W, delta, delta)
     mu = _complementarity(it) / _pair_count(pr)
@@ -166,7 +170,8 @@ def _mehrotra_step(pr: Problem, it: Iterate, res: Residuals, delta) -> Iterate:
         pr, it, res, f, W, e,
         pr.present * (sigma_mu - it.s * it.z - affine.s * affine.z),
         None if tw is None else sigma_mu - tw - affine.t * affine.w)
-    return _axpy(jnp.minimum(1.0, _STEP_TO_BOUNDARY * _max_step(it, corrected)), corrected, it)
+    alpha = jnp.minimum(1.0, _STEP_TO_BOUNDARY * _max_step(it, corrected))
+    return _axpy(alpha, corrected, it), corrected
 
 
 def _shift_positive(v, present):
@@ -197,26 +202,45 @@ def _initial_iterate(pr: Problem, delta, elastic, warm_x, warm_z) -> Iterate:
     return Iterate(x, s, z, y, t, w)
 
 
-def _classify(pr: Problem, it: Iterate, res: Residuals, tol, tol_inf):
-    """The Status of an iterate, _RUNNING if none applies yet (module docstring)."""
-    inf_norm = lambda v: jnp.max(jnp.abs(v), initial=0.0)  # noqa: E731
+def _inf_norm(v):
+    return jnp.max(jnp.abs(v), initial=0.0)
+
+
+def _farkas(pr: Problem, z, y, tol_inf):
+    """Whether (z >= 0, y) certifies C x <= d, A x = b infeasible: d^T z + b^T y < 0 and
+    |C^T z + A^T y| <= tol_inf |d^T z + b^T y|."""
+    certificate = jnp.vdot(pr.d, z) + jnp.vdot(pr.b, y)
+    return (certificate < 0) & (_inf_norm(kkt.stack_transpose(pr.G, z) + y @ pr.A) <= -tol_inf * certificate)
+
+
+def _unbounded(pr: Problem, x, tol_inf):
+    """Whether x is a direction of unbounded descent: q^T x < 0 and P x, (C x)_+ (present rows),
+    A x all below tol_inf |q^T x|."""
+    descent = jnp.vdot(pr.q, x)
+    violation = jnp.maximum(jnp.max(jnp.maximum(pr.present * kkt.stack_apply(pr.G, x), 0.0), initial=0.0),
+                            jnp.maximum(_inf_norm(pr.P @ x), _inf_norm(pr.A @ x)))
+    return (descent < 0) & (violation <= -tol_inf * descent)
+
+
+def _classify(pr: Problem, it: Iterate, res: Residuals, step: Iterate, tol, tol_inf):
+    """The Status of an iterate, _RUNNING if none applies yet (module docstring). The
+    certificates are tested on the iterate and on the last Newton direction `step`, which
+    points at them once the iterates stall on infeasible data."""
     Px, Cx = pr.P @ it.x, pr.present * kkt.stack_apply(pr.G, it.x)
     Ax, CTz, ATy = pr.A @ it.x, kkt.stack_transpose(pr.G, it.z), it.y @ pr.A
     objective = 0.5 * jnp.vdot(it.x, Px) + jnp.vdot(pr.q, it.x)
-    primal_scale = 1.0 + jnp.max(jnp.stack([inf_norm(pr.d), inf_norm(Cx), inf_norm(pr.b), inf_norm(Ax)]))
-    dual_scale = 1.0 + jnp.max(jnp.stack([inf_norm(pr.q), inf_norm(Px), inf_norm(CTz), inf_norm(ATy)]))
-    dual_residual = inf_norm(res.dual)
+    primal_scale = 1.0 + jnp.max(jnp.stack([_inf_norm(pr.d), _inf_norm(Cx), _inf_norm(pr.b), _inf_norm(Ax)]))
+    dual_scale = 1.0 + jnp.max(jnp.stack([_inf_norm(pr.q), _inf_norm(Px), _inf_norm(CTz), _inf_norm(ATy)]))
+    dual_residual = _inf_norm(res.dual)
     if it.t is not None:
         objective = objective + jnp.vdot(pr.penalty, it.t)
-        dual_residual = jnp.maximum(dual_residual, inf_norm(res.elastic) / (1.0 + inf_norm(pr.penalty)))
-    solved = ((jnp.maximum(inf_norm(res.primal), inf_norm(res.equality)) <= tol * primal_scale)
+        dual_residual = jnp.maximum(dual_residual, _inf_norm(res.elastic) / (1.0 + _inf_norm(pr.penalty)))
+    solved = ((jnp.maximum(_inf_norm(res.primal), _inf_norm(res.equality)) <= tol * primal_scale)
               & (dual_residual <= tol * dual_scale)
               & (_complementarity(it) <= tol * (1.0 + jnp.abs(objective))))
-    certificate = jnp.vdot(pr.d, it.z) + jnp.vdot(pr.b, it.y)  # < 0 on a Farkas certificate
-    primal_infeasible = (it.t is None) & (certificate < 0) & (inf_norm(CTz + ATy) <= -tol_inf * certificate)
-    descent = jnp.vdot(pr.q, it.x)  # < 0 along an unbounded direction
-    violation = jnp.max(jnp.stack([inf_norm(Px), jnp.max(jnp.maximum(Cx, 0.0), initial=0.0), inf_norm(Ax)]))
-    dual_infeasible = (descent < 0) & (violation <= -tol_inf * descent)
+    primal_infeasible = (it.t is None) & (_farkas(pr, it.z, it.y, tol_inf)
+                                          | _farkas(pr, jnp.maximum(step.z, 0.0), step.y, tol_inf))
+    dual_infeasible = _unbounded(pr, it.x, tol_inf) | _unbounded(pr, step.x, tol_inf)
     return jnp.select([solved, primal_infeasible, dual_infeasible],
                       [Status.SOLVED, Status.PRIMAL_INFEASIBLE, Status.DUAL_INFEASIBLE], _RUNNING)
 
@@ -234,15 +258,16 @@ def _interior_point(pr: Problem, it: Iterate, max_iter, tol, tol_inf, delta):
 
     def iteration(carry):
         it, res, k, _ = carry
-        new = _mehrotra_step(pr, it, res, delta)
+        new, step = _mehrotra_step(pr, it, res, delta)
         new_res = _residuals(pr, new)
-        finite = _all_finite((new, new_res))
+        finite = _all_finite((new, new_res, step))
         it, res = jax.tree.map(lambda a, b: jnp.where(finite, a, b), (new, new_res), (it, res))
-        status = jnp.where(finite, _classify(pr, it, res, tol, tol_inf), Status.NUMERICAL_ERROR)
+        status = jnp.where(finite, _classify(pr, it, res, step, tol, tol_inf), Status.NUMERICAL_ERROR)
         return it, res, k + 1, status
 
     res = _residuals(pr, it)
-    carry = (it, res, jnp.zeros((), jnp.int32), _classify(pr, it, res, tol, tol_inf))
+    no_step = jax.tree.map(jnp.zeros_like, it)
+    carry = (it, res, jnp.zeros((), jnp.int32), _classify(pr, it, res, no_step, tol, tol_inf))
     it, res, k, status = jax.lax.while_loop(keep_going, iteration, carry)
     return it, res, k, jnp.where(status == _RUNNING, Status.MAX_ITER, status).astype(jnp.int32)
 

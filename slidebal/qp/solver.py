@@ -11,7 +11,7 @@ with P (B, n, n), q (B, n), G (m, n), h (B, m) solves B problems with one G. Cal
 import jax
 import jax.numpy as jnp
 
-from slidebal.qp.ipm import _solve_one, default_tolerance
+from slidebal.qp.ipm import _solve_one, default_tolerances
 from slidebal.qp.scaling import standard_form
 from slidebal.qp.types import Solution
 
@@ -31,7 +31,7 @@ def solve_qp(P, q, G=None, h=None, A=None, b=None, lb=None, ub=None, *,
     Options:
       max_iter: iteration cap (each iteration: one Cholesky, two solves).
       tol: relative tolerance on residuals and complementarity; default 1e-8 (float64), 1e-5 (float32).
-      tol_inf: tolerance of the infeasibility certificates; default tol.
+      tol_inf: tolerance of the infeasibility certificates; default 1e-8 (float64), 1e-4 (float32).
       regularization: delta of kkt.py and ipm.py; default 1e-9 (float64), 1e-5 (float32).
       elastic: relax G x <= h to G x <= h + t, t >= 0, at cost penalty * sum(t), so every problem
         with a bounded objective has a solution; `Solution.elastic_slack` reports max t.
@@ -43,8 +43,9 @@ def solve_qp(P, q, G=None, h=None, A=None, b=None, lb=None, ub=None, *,
     x0, z0 = (None, None) if warm_start is None else warm_start
     values = (P, q, G, h, A, b, lb, ub, x0, z0)
     dtype = _dtype(values)
-    tol = default_tolerance(dtype) if tol is None else tol
-    tol_inf = tol if tol_inf is None else tol_inf
+    default_tol, default_tol_inf = default_tolerances(dtype)
+    tol = default_tol if tol is None else tol
+    tol_inf = default_tol_inf if tol_inf is None else tol_inf
     if regularization is None:
         regularization = 1e-9 if jnp.finfo(dtype).bits == 64 else 1e-5
     values = [None if v is None else jnp.asarray(v, dtype) for v in values]

@@ -1,0 +1,107 @@
+"""Throughput benchmark of the batched JAX QP solver against Clarabel, on random QPs of the
+condensed controller shape (random_qp.controller_qps: n = 12, 29 rows of G, 24 bounds).
+
+JAX: one jit of vmap(solve_qp) per (batch, dtype), timed after compilation with
+block_until_ready, best of `repeats`. Clarabel: the same problems one at a time through
+solve_reference (NumPy, float64). Records are dicts; `main` prints a table and can write JSON
+lines:
+
+    python -m slidebal.qp.bench --batches 1 256 --dtypes float64 --json out.jsonl
+"""
+
+import argparse
+import json
+import time
+
+import jax
+import numpy as np
+
+from slidebal.qp.random_qp import controller_qps
+from slidebal.qp.solver import solve_qp
+
+
+def _device_kind() -> str:
+    return jax.devices()[0].device_kind
+
+
+def bench_jax(batch: int, dtype: str, repeats: int = 5, seed: int = 0, **options) -> dict:
+    """Solves per second of jit(solve_qp) on `batch` controller QPs of `dtype`."""
+    with jax.enable_x64(dtype == "float64"):
+        qp = jax.device_put(controller_qps(np.random.default_rng(seed), batch, dtype))
+        solve = jax.jit(lambda qp: solve_qp(*qp, **options))
+        start = time.perf_counter()
+        solution = jax.block_until_ready(solve(qp))
+        compile_s = time.perf_counter() - start
+        walls = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            jax.block_until_ready(solve(qp))
+            walls.append(time.perf_counter() - start)
+        wall_s = min(walls)
+        return dict(part="qp", solver="jax-ipm", device=_device_kind(), batch=batch, dtype=dtype,
+                    rate=batch / wall_s, compile_s=compile_s, wall_s=wall_s,
+                    iterations=float(np.mean(solution.iterations)),
+                    converged_fraction=float(np.mean(solution.converged)))
+
+
+def bench_clarabel(count: int, seed: int = 0) -> dict:
+    """Solves per second of Clarabel (solve_reference), one problem at a time, in float64."""
+    from slidebal.qp.reference import solve_reference
+
+    qp = controller_qps(np.random.default_rng(seed), count)
+    start = time.perf_counter()
+    solutions = [solve_reference(*[None if a is None else a[i] for a in qp]) for i in range(count)]
+    wall_s = time.perf_counter() - start
+    return dict(part="qp", solver="clarabel", device="cpu", batch=1, dtype="float64",
+                rate=count / wall_s, compile_s=0.0, wall_s=wall_s, iterations=float("nan"),
+                converged_fraction=float(np.mean([s.converged for s in solutions])))
+
+
+def run_bench(batches=(1, 16, 256, 4096, 65536), dtypes=("float32", "float64"), repeats=5,
+              reference_count=200, seed=0, **options) -> list[dict]:
+    """JAX records for every (dtype, batch), then one Clarabel record (skipped if
+    reference_count is 0). `options` go to solve_qp."""
+    records = [bench_jax(batch, dtype, repeats, seed, **options) for dtype in dtypes for batch in batches]
+    if reference_count:
+        records.append(bench_clarabel(reference_count, seed))
+    return records
+
+
+_COLUMNS = ("solver", "device", "dtype", "batch", "rate", "wall_s", "compile_s", "iterations", "converged_fraction")
+
+
+def format_table(records) -> str:
+    """A fixed-width text table of benchmark records."""
+    def cell(key, value):
+        if key == "rate":
+            return f"{value:,.0f}/s"
+        if isinstance(value, float):
+            return f"{value:.4g}"
+        return str(value)
+
+    rows = [_COLUMNS] + [tuple(cell(k, r[k]) for k in _COLUMNS) for r in records]
+    widths = [max(len(row[i]) for row in rows) for i in range(len(_COLUMNS))]
+    return "\n".join("  ".join(c.rjust(w) for c, w in zip(row, widths)) for row in rows)
+
+
+def main(argv=None) -> list[dict]:
+    parser = argparse.ArgumentParser(prog="python -m slidebal.qp.bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--batches", type=int, nargs="+", default=[1, 16, 256, 4096, 65536])
+    parser.add_argument("--dtypes", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--reference-count", type=int, default=200, help="Clarabel solves (0: skip)")
+    parser.add_argument("--max-iter", type=int, default=None, help="solve_qp's max_iter (default: its own)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", default=None, help="append records as JSON lines to this path")
+    args = parser.parse_args(argv)
+    options = {} if args.max_iter is None else {"max_iter": args.max_iter}
+    records = run_bench(args.batches, args.dtypes, args.repeats, args.reference_count, args.seed, **options)
+    print(format_table(records))
+    if args.json:
+        with open(args.json, "a") as out:
+            out.writelines(json.dumps(r) + "\n" for r in records)
+    return records
+
+
+if __name__ == "__main__":
+    main()
