@@ -111,8 +111,15 @@ def _delegate(module: str, *arguments) -> int:
     return int(implementation.main(*arguments) or 0)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line usage error."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="slidebal", description="Batched single-leg humanoid balance sweeps.")
+    parser = _Parser(prog="slidebal", description="Batched single-leg humanoid balance sweeps.")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def add_set(p):
@@ -139,7 +146,7 @@ def _parser() -> argparse.ArgumentParser:
     for part, module in (("qp", "slidebal.qp.bench"), ("rollout", "slidebal.sim.bench")):
         p = parts.add_parser(part, help=f"{module}; arguments pass through", add_help=False)
         p.add_argument("rest", nargs=argparse.REMAINDER, help=f"arguments of {module}")
-        p.set_defaults(handler=lambda args, module=module: _delegate(module, args.rest))
+        p.set_defaults(handler=lambda args, module=module: _delegate(module, args.rest), passthrough=True)
     bench_sweep = parts.add_parser("sweep", help="time whole sweeps", description="Run a sweep N times into temporary folders and record JSON lines.")
     bench_sweep.add_argument("config", help="a sweep config, e.g. sweeps/basin.toml")
     bench_sweep.add_argument("--repeat", type=int, default=1, metavar="N", help="number of runs (default 1)")
@@ -172,9 +179,13 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = _parser()
     try:
-        args = parser.parse_args(argv)
+        args, unknown = parser.parse_known_args(argv)
+        if unknown and not getattr(args, "passthrough", False):
+            parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     except SystemExit as e:  # --help (0) or a usage error, already printed (2)
         return e.code if isinstance(e.code, int) else 0
+    if getattr(args, "passthrough", False):  # bench qp|rollout: all after the part goes to its implementation
+        args.rest = argv[argv.index(args.part) + 1 :]
     if args.command == "run" and (args.dx is None) != (args.dy is None):
         print("slidebal run: error: give --dx and --dy together, or --case NAME", file=sys.stderr)
         return 2

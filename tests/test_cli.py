@@ -1,0 +1,142 @@
+import json
+import sys
+import types
+
+import pytest
+
+from slidebal.cli import main
+
+
+def sweep_args(config, out, *more):
+    return ["sweep", str(config), "--out", str(out), *more]
+
+
+BAD_CONFIGS = {
+    "unknown key": ("bogus = 1\n", "bogus: unknown key"),
+    "wrong type": ("batch_size = 'x'\n", "batch_size: must be an integer"),
+    "inverted range": ("[grid]\ndx = {start = 0.2, stop = 0.1, num = 3}\n", "grid.dx: stop (0.1) is below start (0.2)"),
+    "empty range": ("[grid]\ndx = {start = 0.0, stop = 0.1, num = 0}\n", "grid.dx.num: must be >= 1"),
+    "non-finite number": ("[grid]\ndx = [0.0, nan]\n", "grid.dx: dx must be a finite number"),
+    "out of bounds": ("[grid]\ndx = [2.0]\n", "grid.dx: dx = 2 is outside"),
+    "unknown choice": ("[grid]\ncontroller = ['pid']\n", "grid.controller: 'pid' is not a controller"),
+}
+
+
+def assert_clean_failure(rc, err, expected, out):
+    assert rc == 2
+    assert "Traceback" not in err
+    assert err.strip().count("\n") <= 1 and expected in err  # one message (argparse adds a usage line)
+    assert not out.exists(), "bad input left output behind"
+
+
+@pytest.mark.parametrize("case", BAD_CONFIGS, ids=list(BAD_CONFIGS))
+def test_bad_configs_exit_2_with_one_message(write_config, tmp_path, capsys, case):
+    text, expected = BAD_CONFIGS[case]
+    config = write_config("plant = 'fake'\n" + text)
+    rc = main(sweep_args(config, tmp_path / "out"))
+    err = capsys.readouterr().err
+    assert_clean_failure(rc, err, expected, tmp_path / "out")
+    assert err.startswith(f"slidebal: error: {config}: ")
+
+
+def test_missing_file_exits_2(tmp_path, capsys):
+    rc = main(sweep_args(tmp_path / "nope.toml", tmp_path / "out"))
+    assert_clean_failure(rc, capsys.readouterr().err, "nope.toml: no such file", tmp_path / "out")
+
+
+def test_unwritable_output_folder_exits_2(fake_sweep, tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    rc = main(sweep_args(fake_sweep, tmp_path / "file" / "out"))
+    assert_clean_failure(rc, capsys.readouterr().err, "is a file; choose another --out folder", tmp_path / "file" / "out")
+
+
+def test_unknown_backend_exits_2(fake_sweep, tmp_path, capsys):
+    rc = main(sweep_args(fake_sweep, tmp_path / "out", "--backend", "gpu"))
+    assert_clean_failure(rc, capsys.readouterr().err, "invalid choice: 'gpu'", tmp_path / "out")
+
+
+def test_bad_override_exits_2(fake_sweep, tmp_path, capsys):
+    rc = main(sweep_args(fake_sweep, tmp_path / "out", "--set", "settings.duration=-1"))
+    assert_clean_failure(rc, capsys.readouterr().err, "--set settings.duration: must be > 0", tmp_path / "out")
+
+
+def test_unknown_plant_exits_2_in_a_real_process(fake_sweep, tmp_path, run_python):
+    out = tmp_path / "out"
+    code = f"import sys; from slidebal.cli import main; sys.exit(main(['sweep', {str(fake_sweep)!r}, '--out', {str(out)!r}, '--set', 'plant=robot']))"
+    result = run_python(code)
+    assert_clean_failure(result.returncode, result.stderr, "plant: must be one of 'biped' or 'fake' (got 'robot')", out)
+
+
+def test_dry_run_prints_the_plan_and_writes_nothing(fake_sweep, tmp_path, capsys):
+    assert main(sweep_args(fake_sweep, tmp_path / "out", "--dry-run")) == 0
+    printed = capsys.readouterr().out
+    for part in ["cells: 30 = grid dx x5, dy x3, controller x2", "batches: 4 of 8 cells (2 padding rows)", "devices: cpu:0", "time estimate"]:
+        assert part in printed
+    assert not (tmp_path / "out").exists()
+
+
+def test_sweep_then_report_from_the_files(fake_sweep, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(sweep_args(fake_sweep, out)) == 0
+    assert "30 cells" in capsys.readouterr().out
+    resolved = json.loads((out / "config.resolved.json").read_text())
+    assert resolved["command"] == ["slidebal", *sweep_args(fake_sweep, out)]
+    (out / "report.html").unlink()
+    assert main(["report", str(out)]) == 0
+    assert (out / "report.html").exists()
+    assert main(["report", str(tmp_path / "none")]) == 2
+
+
+def test_a_failing_run_exits_1(fake_sweep, tmp_path, capsys, monkeypatch):
+    from slidebal import fake
+
+    def broken(*args):
+        raise FloatingPointError("boom")
+
+    monkeypatch.setattr(fake.FakeSimulator, "run", broken)
+    assert main(sweep_args(fake_sweep, tmp_path / "out")) == 1
+    assert "rerun to resume" in capsys.readouterr().err
+
+
+def test_bench_sweep_records_json_lines(fake_sweep, tmp_path, capsys):
+    record = tmp_path / "bench.jsonl"
+    assert main(["bench", "sweep", str(fake_sweep), "--repeat", "2", "--json", str(record)]) == 0
+    lines = [json.loads(line) for line in record.read_text().splitlines()]
+    assert len(lines) == 2 and capsys.readouterr().out.count('"part": "sweep"') == 2
+    for line in lines:
+        assert line["part"] == "sweep" and line["gpus"] == 1 and line["cells"] == 30
+        assert line["rate"] > 0 and line["wall_s"] > 0 and isinstance(line["device"], str)
+    assert not list(tmp_path.glob("results*"))
+
+
+@pytest.mark.parametrize("command", [[], ["sweep"], ["report"], ["bench"], ["bench", "sweep"], ["run"], ["validate"]])
+def test_help_everywhere(command, capsys):
+    assert main([*command, "--help"]) == 0
+    assert "usage: slidebal" in capsys.readouterr().out
+
+
+def fake_module(monkeypatch, name):
+    module = types.ModuleType(name)
+    module.calls = []
+    module.main = lambda args: module.calls.append(args) or 0
+    monkeypatch.setitem(sys.modules, name, module)
+    return module
+
+
+def test_run_and_validate_parse_and_delegate(monkeypatch):
+    runcase, validate = fake_module(monkeypatch, "slidebal.runcase"), fake_module(monkeypatch, "slidebal.validate")
+    assert main(["run", "--case", "lateral", "--controller", "static", "--duration", "1.5", "--set", "a=1"]) == 0
+    args = runcase.calls[0]
+    assert (args.case, args.dx, args.controller, args.duration, args.set) == ("lateral", None, ["static"], 1.5, ["a=1"])
+    assert main(["run", "--dx", "0.1", "--dy", "0.02", "--backend", "cpu", "--out", "o"]) == 0
+    args = runcase.calls[1]
+    assert (args.dx, args.dy, args.controller, args.backend, args.out) == (0.1, 0.02, ["sliding", "static"], "cpu", "o")
+    assert main(["validate", "--quick"]) == 0 and validate.calls[0].quick
+    assert main(["run", "--dx", "0.1"]) == 2
+    assert main(["run", "--case", "lateral", "--dx", "0.1", "--dy", "0"]) == 2
+
+
+def test_bench_parts_pass_their_arguments_through(monkeypatch):
+    qp = fake_module(monkeypatch, "slidebal.qp.bench")
+    assert main(["bench", "qp", "--batch", "64", "--json", "x"]) == 0
+    assert qp.calls == [["--batch", "64", "--json", "x"]]

@@ -1,0 +1,66 @@
+import shutil
+
+import pandas as pd
+import pytest
+
+from slidebal import report
+from slidebal.errors import InputError
+from slidebal.sweep import run_sweep
+
+
+def test_report_is_rebuilt_from_the_cells_file_alone(fake_sweep, tmp_path):
+    run_sweep(fake_sweep, out=str(tmp_path / "out"), progress_bar=False, report=False)
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    shutil.copy(tmp_path / "out" / "cells.csv", alone)
+    page = report.build_report(alone).read_text()
+    for figure in ("basin.png", "settle_time.png"):
+        assert (alone / figure).stat().st_size > 1000
+        assert f'src="{figure}"' in page
+    assert "basin area ratio sliding/static" in page and "success rate" in page
+
+
+def test_model_error_curves_when_mass_error_varies(tmp_path):
+    table = {
+        "plant": "fake",
+        "settings": {"duration": 1.0},
+        "grid": {"dx": 0.1, "controller": "sliding", "mass_error": [0.8, 1.0, 1.5, 2.0], "sliding": [0, 1]},
+    }
+    run_sweep(table, out=str(tmp_path / "out"), progress_bar=False)
+    assert (tmp_path / "out" / "success_vs_mass_error.png").exists()
+    assert not (tmp_path / "out" / "basin.png").exists()
+    assert "success_vs_mass_error.png" in (tmp_path / "out" / "report.html").read_text()
+
+
+def test_cases_get_a_row_each(tmp_path):
+    table = {
+        "plant": "fake",
+        "settings": {"duration": 1.0},
+        "grid": {"controller": ["sliding", "static"]},
+        "case": [{"name": "lateral", "dy": 0.07}, {"name": "forward", "dx": 0.25}],
+    }
+    run_sweep(table, out=str(tmp_path / "out"), progress_bar=False)
+    cells, _ = report.read(tmp_path / "out")
+    assert len(report.summary(cells, has_map=False)) == 4
+
+
+def test_basin_area_is_success_times_cell_area():
+    cells = pd.DataFrame(
+        {
+            "controller": ["a"] * 6,
+            "dx": [0.0, 0.1, 0.2] * 2,
+            "dy": [0.0] * 3 + [0.1] * 3,
+            "success": [True, True, False, True, False, False],
+        }
+    )
+    assert report.basin_areas(cells)["a"] == pytest.approx(3 * 0.1 * 0.1)
+
+
+def test_support_polygon_surrounds_the_ankle():
+    x_min, x_max, y_min, y_max = report.support_polygon()
+    assert x_min < 0 < x_max and y_min < 0 < y_max
+
+
+def test_a_folder_without_cells_is_an_input_error(tmp_path):
+    with pytest.raises(InputError, match="has no cells.parquet or cells.csv"):
+        report.build_report(tmp_path)
