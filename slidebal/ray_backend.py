@@ -45,10 +45,22 @@ def _run_remote(plant: str, backend: str, settings: Settings, arrays: dict[str, 
 def run_on_ray(
     address: str, plant: str, backend: str, settings: Settings, batches: Iterable[Batch]
 ) -> Iterator[tuple[Batch, dict[str, np.ndarray], str]]:
-    """Run batches as Ray tasks; `backend` may be 'auto' (each worker resolves it)."""
+    """Connect now (so a bad address fails before anything is written), then run batches as Ray
+    tasks as the result is iterated; `backend` may be 'auto' (each worker resolves it)."""
     ray = _ray()
     if not ray.is_initialized():
-        ray.init(address=None if address == "local" else address)
+        try:
+            ray.init(address=None if address == "local" else address)
+        except ConnectionError as e:
+            raise InputError(
+                f"--ray {address}: cannot connect ({e}); start a cluster with `ray start --head` "
+                "and pass its address, or use --ray local"
+            ) from None
+    return _results(ray, plant, backend, settings, batches)
+
+
+def _results(ray, plant: str, backend: str, settings: Settings, batches: Iterable[Batch]):
+    """(batch, metrics, backend that ran it) as tasks finish; at most `window` tasks in flight."""
     gpus = ray.cluster_resources().get("GPU", 0)
     task = ray.remote(num_gpus=1 if gpus else 0, num_cpus=0 if gpus else 1)(_run_remote)
     window = 2 * int(gpus or ray.cluster_resources().get("CPU", 1))

@@ -105,15 +105,15 @@ def execute(
     """Run the plan's remaining cells; returns all cells, with df.attrs['timing'] of this run."""
     settings = plan.config.simulator_settings()
     batches = grid.batches(plan.todo, plan.simulator.parameters, plan.batch_size)
+    if ray_address:
+        from slidebal.ray_backend import run_on_ray
+
+        results = run_on_ray(ray_address, plan.config.plant, plan.config.backend, settings, batches)
+    else:
+        results = run_local(plan.simulator, plan.backend, settings, batches)
     with plan.store.writing() as store:
         resolved = provenance(plan, command)
         store.write_resolved(resolved)
-        if ray_address:
-            from slidebal.ray_backend import run_on_ray
-
-            results = run_on_ray(ray_address, plan.config.plant, plan.config.backend, settings, batches)
-        else:
-            results = run_local(plan.simulator, plan.backend, settings, batches)
         seconds = _store_all(plan, store, results, progress_bar)
         timing = _timing(len(plan.todo), seconds, sequential=not ray_address)
         cells = store.consolidate(plan.cells["cell_id"])

@@ -11,6 +11,7 @@ def test_ray_missing_says_how_to_install(fake_sweep, tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
     with pytest.raises(InputError, match=r"pip install 'slidebal\[ray\]'"):
         run_sweep(fake_sweep, out=str(tmp_path / "out"), ray_address="local", progress_bar=False, report=False)
+    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.filterwarnings("ignore:os.fork")  # Ray starts its processes (fork + exec) after JAX has threads
