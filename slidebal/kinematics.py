@@ -25,8 +25,10 @@ import mujoco
 import numpy as np
 
 from slidebal.model import LINKS
+from slidebal.params import JOINTS
 
 N_LINKS = len(LINKS)
+JOINT_LINK = tuple(LINKS.index(j.body) for j in JOINTS)  # (n,) the link each joint moves
 
 
 class Chain(NamedTuple):
@@ -40,13 +42,13 @@ class Chain(NamedTuple):
     inertia: jax.Array  # (L, 3, 3) link inertia about its COM, link frame [kg m^2]
     mass: jax.Array  # (L,) [kg]
     pelvis: jax.Array  # (3,) pelvis point in the torso frame
-    joint_link: tuple[int, ...]  # (n,) static: the link each joint moves
 
 
 def chain_from_model(m: mujoco.MjModel, dtype=jnp.float32) -> Chain:
     """Read the welded controller model (`slidebal.model.controller_model`) into arrays."""
     assert m.nbody == N_LINKS + 1 and m.nq == m.nv == 12, "expects the 12-DOF controller model"
     assert all(m.body_parentid[b] == b - 1 for b in range(2, m.nbody)), "expects a serial chain"
+    assert tuple(int(b) - 1 for b in m.jnt_bodyid) == JOINT_LINK, "joint order differs from params.JOINTS"
 
     def rot(quat):  # (k, 4) -> (k, 3, 3)
         out = np.zeros((len(quat), 9))
@@ -62,7 +64,7 @@ def chain_from_model(m: mujoco.MjModel, dtype=jnp.float32) -> Chain:
         body_pos=to(m.body_pos[1:]), body_rot=to(rot(m.body_quat[1:])),
         joint_axis=to(m.jnt_axis), joint_pos=to(m.jnt_pos),
         com=to(m.body_ipos[1:]), inertia=to(inertia), mass=to(m.body_mass[1:]),
-        pelvis=to(pelvis), joint_link=tuple(int(b) - 1 for b in m.jnt_bodyid),
+        pelvis=to(pelvis),
     )
 
 
@@ -90,7 +92,7 @@ def forward(chain: Chain, q) -> Frames:
     link_pos, link_rot, anchors, axes = [], [], [None] * len(q), [None] * len(q)
     for i in range(N_LINKS):
         pos, rot = pos + rot @ chain.body_pos[i], rot @ chain.body_rot[i]
-        for j in (j for j, link in enumerate(chain.joint_link) if link == i):
+        for j in (j for j, link in enumerate(JOINT_LINK) if link == i):
             axis, anchor = rot @ chain.joint_axis[j], pos + rot @ chain.joint_pos[j]
             turn = _axis_angle(axis, q[j])
             rot, pos = turn @ rot, anchor + turn @ (pos - anchor)
@@ -100,9 +102,9 @@ def forward(chain: Chain, q) -> Frames:
     return Frames(jnp.stack(link_pos), jnp.stack(link_rot), jnp.stack(anchors), jnp.stack(axes))
 
 
-def _ancestry(chain: Chain, dtype):
+def _ancestry(dtype):
     """(L, n) 1 where joint j moves link i (j at or below i in the chain)."""
-    link = np.asarray(chain.joint_link)
+    link = np.asarray(JOINT_LINK)
     return jnp.asarray(link[None, :] <= np.arange(N_LINKS)[:, None], dtype)
 
 
@@ -131,7 +133,7 @@ class Kinematics(NamedTuple):
 
 def _positions_and_jacobians(chain: Chain, q):
     f = forward(chain, q)
-    moves = _ancestry(chain, q.dtype)  # (L, n)
+    moves = _ancestry(q.dtype)  # (L, n)
     com = f.pos + jnp.einsum("lij,lj->li", f.rot, chain.com)
     com_jac = jax.vmap(lambda mv, p: point_jacobian(f, mv, p))(moves, com)  # (L, 3, n)
     ang_jac = f.axis.T[None, :, :] * moves[:, None, :]  # (L, 3, n)

@@ -65,6 +65,7 @@ def _add_foot(parent, name, pos, p: BipedParams):
     sole.size = [0.5 * lx, 0.5 * ly, 0.5 * lz]
     sole.pos = list(centre)
     sole.friction = [p.friction, 0.005, 0.0001]
+    sole.solref = [p.contact_timeconst, 1.0]
     sole.rgba = [0.3, 0.3, 0.35, 1]
     return body
 
@@ -74,6 +75,7 @@ def build_spec(p: BipedParams = BipedParams(), floating: bool = True) -> mujoco.
     spec = mujoco.MjSpec()
     spec.modelname = "slidebal_biped" if floating else "slidebal_biped_controller"
     spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+    spec.compiler.degree = False  # joint ranges in radians
     spec.option.timestep = p.timestep
     spec.option.iterations = p.solver_iterations
     spec.option.ls_iterations = p.ls_iterations
@@ -134,7 +136,7 @@ def controller_model(p: BipedParams = BipedParams()) -> mujoco.MjModel:
 
 def scaled_controller_model(p: BipedParams, mass_error: float, inertia_error: float) -> mujoco.MjModel:
     """A copy of the controller model whose link masses and inertias are scaled (model error)."""
-    m = mujoco.MjModel.from_xml_string(build_spec(p, floating=False).to_xml())
+    m = build_spec(p, floating=False).compile()  # a fresh model; an XML round trip rounds to 6 digits
     m.body_mass[1:] *= mass_error
     m.body_inertia[1:] *= inertia_error
     return m

@@ -1,0 +1,1 @@
+"""Balance controllers: the paper's sliding controller and the static-Jacobian baseline."""

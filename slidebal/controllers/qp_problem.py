@@ -1,0 +1,195 @@
+"""The sliding controller's QP (paper eq. 15-16), in its full and its condensed form.
+
+Full form (paper section II.C), variables in this order:
+
+    slack (12) | ycont (12) | qddot (n) | link COM accelerations (6 x 3) | link wdot (6 x 3) | tau (n)
+
+equalities: slack + ycont = yddot_des (eq. 15); ycont = Psi qddot + Psi_const (eq. 8, 12); link
+COM and angular accelerations = J qddot + Jdot qdot (eq. 8); tau = H qddot + C qdot + g (eq. 1).
+Inequalities: torque bounds on tau, joint-angle limits as bounds on qddot, the FRI inside the
+(shrunk) support polygon and F_z >= fz_min (eq. 16), optionally a friction pyramid on the stance
+foot. Cost: 1/2 sum w_s slack^2 + 1/2 sum w_tau tau^2 + 1/2 eps |qddot|^2.
+
+(The paper lists only wdot_x, wdot_y; with world-frame link inertias that are not diagonal the
+FRI needs all three components, so all three are variables here.)
+
+Every variable other than qddot is an affine function of qddot, so the condensed form has qddot
+alone: n variables, 2n torque rows + 5 FRI rows (+ 4 friction rows) and n two-sided bounds. The
+controller solves the condensed form; a test shows with Clarabel that both give the same qddot
+and torques.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from slidebal import fri
+from slidebal.dynamics import Dynamics
+from slidebal.kinematics import Kinematics
+from slidebal.outputs import Outputs
+from slidebal.qp.types import QP
+
+
+class Limits(NamedTuple):
+    """Hard constraints of the QP."""
+
+    torque: jax.Array  # (n,) [N m] symmetric torque bounds
+    q_min: jax.Array  # (n,) [rad]
+    q_max: jax.Array  # (n,) [rad]
+    polygon: jax.Array  # (4,) [m] x_min, x_max, y_min, y_max of the FRI region (already shrunk)
+    horizon: jax.Array  # () [s] joint limits are kept over this look-ahead
+    fz_min: jax.Array  # () [N] least vertical ground force
+    friction: jax.Array  # () friction coefficient of the pyramid; <= 0 switches it off
+
+
+class Weights(NamedTuple):
+    slack: jax.Array  # (12,) cost of each output's acceleration slack
+    torque: jax.Array  # (n,) cost of each joint torque
+    regularization: jax.Array  # () cost of |qddot|^2, keeps the condensed P positive definite
+
+
+class Problem(NamedTuple):
+    """What both forms are built from: one control step's quantities."""
+
+    kin: Kinematics
+    dyn: Dynamics
+    out: Outputs
+    mass: jax.Array  # (L,) controller model link masses
+    q: jax.Array  # (n,) joint angles
+    yddot_des: jax.Array  # (12,) PD law output
+
+
+def _joint_bounds(pr: Problem, lim: Limits):
+    """qddot bounds keeping q + qdot T + qddot T^2 / 2 inside [q_min, q_max] (T = horizon)."""
+    T = lim.horizon
+    reach = pr.q + pr.kin.qdot * T
+    return 2.0 * (lim.q_min - reach) / T**2, 2.0 * (lim.q_max - reach) / T**2
+
+
+def _fri_rows(aff_rows, aff_const, lim: Limits):
+    """Rows (k, m) and rhs (k,) of  rows @ v <= rhs  for the FRI, F_z and friction constraints.
+
+    aff_rows @ v + aff_const = [F_z FRI_x, F_z FRI_y, F_z] (and, if friction is on, [F_x, F_y]).
+    """
+    x0, x1, y0, y1 = lim.polygon[0], lim.polygon[1], lim.polygon[2], lim.polygon[3]
+    nx, ny, fz = aff_rows[0], aff_rows[1], aff_rows[2]
+    cx, cy, cz = aff_const[0], aff_const[1], aff_const[2]
+    rows = jnp.stack([nx - x1 * fz, x0 * fz - nx, ny - y1 * fz, y0 * fz - ny, -fz])
+    rhs = jnp.stack([x1 * cz - cx, cx - x0 * cz, y1 * cz - cy, cy - y0 * cz, cz - lim.fz_min])
+    return rows, rhs
+
+
+def _friction_rows(f_rows, f_const, fz_rows, fz_const, mu):
+    """|F_x|, |F_y| <= mu F_z as 4 rows; mu <= 0 gives always-true rows (kept for a fixed shape)."""
+    on = mu > 0
+    rows = jnp.stack([f_rows[0] - mu * fz_rows, -f_rows[0] - mu * fz_rows,
+                      f_rows[1] - mu * fz_rows, -f_rows[1] - mu * fz_rows])
+    rhs = jnp.stack([mu * fz_const - f_const[0], mu * fz_const + f_const[0],
+                     mu * fz_const - f_const[1], mu * fz_const + f_const[1]])
+    return jnp.where(on, rows, 0.0), jnp.where(on, rhs, 1.0)
+
+
+def _horizontal_force(pr: Problem):
+    """[F_x, F_y] of the floor on the stance foot, affine in qddot: sum_i m_i a_i (static foot)."""
+    rows = jnp.einsum("l,lkn->kn", pr.mass[1:], pr.kin.com_jac[1:, :2])
+    const = jnp.einsum("l,lk->k", pr.mass[1:], pr.kin.com_bias[1:, :2])
+    return rows, const
+
+
+def condensed(pr: Problem, lim: Limits, w: Weights) -> QP:
+    """The QP over qddot alone: n variables, 2n + 9 rows, n two-sided bounds."""
+    n = pr.q.shape[0]
+    Psi, H = pr.out.Psi, pr.dyn.H
+    r = pr.yddot_des - pr.out.Psi_const  # slack = r - Psi qddot
+    P = Psi.T @ (w.slack[:, None] * Psi) + H.T @ (w.torque[:, None] * H) + w.regularization * jnp.eye(n, dtype=H.dtype)
+    q = -Psi.T @ (w.slack * r) + H.T @ (w.torque * pr.dyn.bias)
+    aff = fri.affine(pr.kin, pr.mass, pr.dyn.inertia)
+    fri_rows, fri_rhs = _fri_rows(aff.rows, aff.const, lim)
+    f_rows, f_const = _horizontal_force(pr)
+    fr_rows, fr_rhs = _friction_rows(f_rows, f_const, aff.rows[2], aff.const[2], lim.friction)
+    G = jnp.concatenate([H, -H, fri_rows, fr_rows])
+    h = jnp.concatenate([lim.torque - pr.dyn.bias, lim.torque + pr.dyn.bias, fri_rhs, fr_rhs])
+    lb, ub = _joint_bounds(pr, lim)
+    return QP(P=0.5 * (P + P.T), q=q, G=G, h=h, lb=lb, ub=ub)
+
+
+class FullLayout(NamedTuple):
+    """Column slices of the full QP's variables."""
+
+    slack: slice
+    ycont: slice
+    qddot: slice
+    acc: slice  # 6 links x 3, row-major
+    wdot: slice  # 6 links x 3
+    tau: slice
+
+
+def full_layout(n: int, n_out: int = 12, n_links: int = 6) -> FullLayout:
+    sizes = (n_out, n_out, n, 3 * n_links, 3 * n_links, n)
+    edges = [0]
+    for s in sizes:
+        edges.append(edges[-1] + s)
+    return FullLayout(*(slice(a, b) for a, b in zip(edges[:-1], edges[1:])))
+
+
+def full(pr: Problem, lim: Limits, w: Weights) -> QP:
+    """The paper's QP with every variable of section II.C (for the reference test)."""
+    n, n_out, n_links = pr.q.shape[0], pr.out.y.shape[0], pr.mass.shape[0] - 1
+    L = full_layout(n, n_out, n_links)
+    nv = L.tau.stop
+    dtype = pr.dyn.H.dtype
+    eye = lambda k: jnp.eye(k, dtype=dtype)  # noqa: E731
+
+    def block(rows, **cols):  # one equality block: sum_k cols[k] @ x[layout.k] = rhs
+        A = jnp.zeros((rows, nv), dtype)
+        for name, mat in cols.items():
+            A = A.at[:, getattr(L, name)].set(mat)
+        return A
+
+    acc_jac = pr.kin.com_jac[1:].reshape(-1, n)  # (18, n)
+    w_jac = pr.kin.ang_jac[1:].reshape(-1, n)
+    A = jnp.concatenate([
+        block(n_out, slack=eye(n_out), ycont=eye(n_out)),  # eq. 15
+        block(n_out, ycont=eye(n_out), qddot=-pr.out.Psi),  # eq. 8, 12
+        block(3 * n_links, acc=eye(3 * n_links), qddot=-acc_jac),  # link COM accelerations
+        block(3 * n_links, wdot=eye(3 * n_links), qddot=-w_jac),  # link angular accelerations
+        block(n, tau=eye(n), qddot=-pr.dyn.H),  # eq. 1
+    ])
+    b = jnp.concatenate([pr.yddot_des, pr.out.Psi_const, pr.kin.com_bias[1:].reshape(-1),
+                         pr.kin.ang_bias[1:].reshape(-1), pr.dyn.bias])
+    # FRI (eq. 16) in the link accelerations: the same affine map, written in acc and wdot.
+    fri_rows_acc, fri_const = _fri_in_link_accelerations(pr)
+    rows, rhs = _fri_rows(fri_rows_acc, fri_const, lim)
+    f_rows = jnp.zeros((2, nv), dtype).at[:, L.acc].set(
+        jnp.kron(pr.mass[1:][None, :], jnp.eye(3, dtype=dtype)[:2]))
+    fz_rows = fri_rows_acc[2]
+    fr_rows, fr_rhs = _friction_rows(f_rows, jnp.zeros(2, dtype), fz_rows, fri_const[2], lim.friction)
+    G = jnp.concatenate([rows, fr_rows])
+    P = jnp.zeros(nv, dtype).at[L.slack].set(w.slack).at[L.tau].set(w.torque).at[L.qddot].set(w.regularization)
+    big = jnp.full(nv, jnp.inf, dtype)
+    qlo, qhi = _joint_bounds(pr, lim)
+    lb = (-big).at[L.qddot].set(qlo).at[L.tau].set(-lim.torque)
+    ub = big.at[L.qddot].set(qhi).at[L.tau].set(lim.torque)
+    return QP(P=jnp.diag(P), q=jnp.zeros(nv, dtype), G=G, h=rhs, A=A, b=b, lb=lb, ub=ub)
+
+
+def _fri_in_link_accelerations(pr: Problem):
+    """[F_z FRI_x, F_z FRI_y, F_z] = rows @ x + const with x the full QP's variables (eq. 16)."""
+    n = pr.q.shape[0]
+    L = full_layout(n, pr.out.y.shape[0], pr.mass.shape[0] - 1)
+    dtype = pr.dyn.H.dtype
+
+    def value(acc, wdot):  # eq. 16's affine part, with the link accelerations as the unknowns
+        kin = pr.kin._replace(com_bias=jnp.concatenate([pr.kin.com_bias[:1], acc.reshape(-1, 3)]),
+                                ang_bias=jnp.concatenate([pr.kin.ang_bias[:1], wdot.reshape(-1, 3)]))
+        return fri.affine(kin, pr.mass, pr.dyn.inertia).const
+
+    acc0 = jnp.zeros(L.acc.stop - L.acc.start, dtype)
+    w0 = jnp.zeros(L.wdot.stop - L.wdot.start, dtype)
+    const = value(acc0, w0)
+    d_acc, d_w = jax.jacfwd(value, argnums=(0, 1))(acc0, w0)
+    rows = jnp.zeros((3, L.tau.stop), dtype).at[:, L.acc].set(d_acc).at[:, L.wdot].set(d_w)
+    return rows, const

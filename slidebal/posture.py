@@ -1,0 +1,64 @@
+"""Postures: the balanced nominal stance and the disturbed initial states of paper section III.
+
+- nominal: the joint table's angles (swing leg lifted), with the stance ankle roll and pitch
+  chosen so that the whole-body COM is above the stance ankle and the stance hip set to
+  -(ankle + knee) so that the torso is upright.
+- displaced: the nominal posture leaned rigidly about the stance ankle (only the two stance-ankle
+  angles change) until the COM's ground projection is displaced by (dx, dy); stance foot flat, all
+  velocities zero.
+
+Both are small Newton solves in the two ankle angles, pure JAX (vmap over (dx, dy)); the cpu and
+jax backends call the same jitted function, so both start from identical states.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from slidebal import kinematics, outputs
+from slidebal.params import BipedParams
+
+ROLL, PITCH, KNEE, HIP_FLEX, HIP_ADD = 0, 1, 2, 3, 4  # stance joint indices (params.JOINTS)
+NEWTON_STEPS = 12
+
+
+def _com_xy(chain, q):
+    f = kinematics.forward(chain, q)
+    com = f.pos + jnp.einsum("lij,lj->li", f.rot, chain.com)
+    return (chain.mass / jnp.sum(chain.mass)) @ com[:, :2]
+
+
+def _solve_ankle(chain, q_of_ankle, target, ankle0):
+    """Newton iterations on the ankle (roll, pitch) so that COM xy = target (2,) [m]."""
+    residual = lambda a: _com_xy(chain, q_of_ankle(a)) - target  # noqa: E731
+
+    def newton(_, a):
+        return a - jnp.linalg.solve(jax.jacfwd(residual)(a), residual(a))
+
+    return jax.lax.fori_loop(0, NEWTON_STEPS, newton, ankle0)
+
+
+def nominal(chain: kinematics.Chain, p: BipedParams = BipedParams()):
+    """(n,) [rad] balanced single-leg stance, COM above the stance ankle, torso upright."""
+    table = jnp.asarray(np.array([j.nominal for j in p.joints]), chain.mass.dtype)
+
+    def q_of(a):
+        q = table.at[ROLL].set(a[0]).at[PITCH].set(a[1])
+        return q.at[HIP_ADD].set(-a[0]).at[HIP_FLEX].set(-(a[1] + table[KNEE]))
+
+    return q_of(_solve_ankle(chain, q_of, jnp.zeros(2, table.dtype), jnp.zeros(2, table.dtype)))
+
+
+def displaced(chain: kinematics.Chain, q_nominal, dx, dy):
+    """(n,) [rad] the nominal posture leaned about the stance ankle: COM xy at (dx, dy) [m]."""
+    base = q_nominal[jnp.array([ROLL, PITCH])]
+    q_of = lambda a: q_nominal.at[ROLL].set(a[0]).at[PITCH].set(a[1])  # noqa: E731
+    return q_of(_solve_ankle(chain, q_of, jnp.stack([dx, dy]), base))
+
+
+def setpoint(chain: kinematics.Chain, q_nominal):
+    """(12,) output setpoint y_set = h(q_nominal): COM above the ankle, the nominal body and swing foot."""
+    kin = kinematics.kinematics(chain, q_nominal, jnp.zeros_like(q_nominal))
+    return outputs.outputs(kin, chain.mass).y

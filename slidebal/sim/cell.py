@@ -1,0 +1,90 @@
+"""The biped's per-cell parameters and how they become controller gains.
+
+A cell of a sweep is one episode: an initial COM displacement, a controller and its gains, and the
+controller model's error. Everything here is an array of shape (B,) on the jax path (traced), so
+one compiled program serves every cell of a sweep.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import jax.numpy as jnp
+import numpy as np
+
+from slidebal.controllers.qp_problem import Limits, Weights
+from slidebal.controllers.sliding import SlidingGains
+from slidebal.controllers.static_jacobian import StaticGains
+from slidebal.params import BipedParams
+from slidebal.simulator import Parameter
+
+CONTROLLERS = ("sliding", "static")
+
+PARAMETERS = (
+    Parameter("dx", 0.0, "m", "initial forward COM displacement from the setpoint", -0.5, 0.5),
+    Parameter("dy", 0.0, "m", "initial lateral COM displacement (+ toward the stance side)", -0.5, 0.5),
+    Parameter("controller", 0, "", "balance controller", choices=CONTROLLERS),
+    Parameter("mass_error", 1.0, "", "controller model link masses / true masses", 0.2, 5.0),
+    Parameter("inertia_error", 1.0, "", "controller model link inertias / true inertias", 0.2, 5.0),
+    Parameter("sliding", 1.0, "", "sliding term on (1) or off (0)", 0.0, 1.0),
+    Parameter("sliding_k", 2.0, "rad/s^2", "switching gain k of eq. 18, times each joint's inertia", 0.0, 1e3),
+    Parameter("sliding_lambda", 10.0, "1/s", "sliding surface slope lambda of eq. 20", 0.0, 1e3),
+    Parameter("sliding_damping", 10.0, "1/s", "damping of the tracking error rate (eq. 18), times each joint's inertia", 0.0, 500.0),
+    Parameter("sliding_phi", 0.2, "rad/s", "boundary layer of sat(s/phi); 0 -> sgn", 0.0, 100.0),
+    Parameter("com_kp", 40.0, "1/s^2", "sliding controller COM x/y stiffness", 0.0, 1e4),
+    Parameter("com_kd", 13.0, "1/s", "sliding controller COM x/y damping", 0.0, 1e3),
+    Parameter("static_com_kp", 1000.0, "N/m", "static controller COM x/y stiffness", 0.0, 1e5),
+    Parameter("static_com_kd_ratio", 0.3, "s", "static controller COM damping / stiffness", 0.0, 10.0),
+    Parameter("slack_weight_com", 1e4, "", "QP cost of the COM x/y acceleration slacks", 0.0, 1e8),
+    Parameter("torque_weight", 1e-4, "", "QP cost of joint torques", 0.0, 1e3),
+)
+
+# Gains of the other outputs (body z, roll, pitch, yaw, swing foot x, y, z, roll, pitch, yaw).
+OTHER_KP = np.array([100.0, 30.0, 30.0, 30.0, 60.0, 60.0, 60.0, 30.0, 30.0, 30.0])  # [1/s^2]
+OTHER_KD = 2.0 * np.sqrt(OTHER_KP)  # critically damped [1/s]
+OTHER_SLACK_WEIGHT = np.array([100.0, 10.0, 10.0, 10.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0])
+STATIC_OTHER_KP = np.array([3000.0, 600.0, 600.0, 300.0, 300.0, 300.0, 300.0, 2.0, 2.0, 2.0])  # [N/m | N m/rad]
+STATIC_OTHER_KD = 0.1 * STATIC_OTHER_KP
+POLYGON_MARGIN = 0.01  # [m] the QP keeps the FRI this far inside the foot
+JOINT_HORIZON = 0.1  # [s] look-ahead of the joint-limit bounds
+FZ_MIN = 50.0  # [N]
+
+
+def defaults(batch: int) -> dict[str, np.ndarray]:
+    return {p.name: np.full(batch, p.default, np.float32 if not p.choices else np.int32) for p in PARAMETERS}
+
+
+def _rows(com, other):
+    """(B, 12) gains: COM x, y from a per-cell (B,) array, the rest fixed."""
+    com = jnp.asarray(com)
+    return jnp.concatenate([jnp.stack([com, com], -1), jnp.broadcast_to(jnp.asarray(other, com.dtype), com.shape + (10,))], -1)
+
+
+def sliding_gains(cells: Mapping, p: BipedParams, dtype, joint_inertia) -> SlidingGains:
+    """joint_inertia: (n,) [kg m^2] diagonal of H at the nominal posture; it scales the sliding
+    term per joint (k, damping are accelerations), so one setting suits a 1 kg foot and the trunk."""
+    c = {k: jnp.asarray(v, dtype) for k, v in cells.items() if k != "controller"}
+    B = c["dx"].shape
+    n = len(p.joints)
+    full = lambda x: jnp.broadcast_to(jnp.asarray(x, dtype), B + np.shape(x))  # noqa: E731
+    polygon = np.array(p.support_polygon()) + POLYGON_MARGIN * np.array([1, -1, 1, -1])
+    limits = Limits(
+        torque=full(np.array([j.torque for j in p.joints])),
+        q_min=full(np.array([j.range[0] for j in p.joints])), q_max=full(np.array([j.range[1] for j in p.joints])),
+        polygon=full(polygon), horizon=full(JOINT_HORIZON), fz_min=full(FZ_MIN), friction=full(0.0),
+    )
+    weights = Weights(slack=_rows(c["slack_weight_com"], OTHER_SLACK_WEIGHT),
+                      torque=jnp.broadcast_to(c["torque_weight"][..., None], B + (n,)),
+                      regularization=full(1e-6))
+    per_joint = lambda x: x[..., None] * jnp.asarray(joint_inertia, dtype)  # noqa: E731
+    return SlidingGains(
+        kp=_rows(c["com_kp"], OTHER_KP), kd=_rows(c["com_kd"], OTHER_KD), weights=weights, limits=limits,
+        on=c["sliding"], k=per_joint(c["sliding_k"]), slope=jnp.broadcast_to(c["sliding_lambda"][..., None], B + (n,)),
+        damping=per_joint(c["sliding_damping"]), phi=c["sliding_phi"],
+    )
+
+
+def static_gains(cells: Mapping, dtype) -> StaticGains:
+    kp = jnp.asarray(cells["static_com_kp"], dtype)
+    kd = kp * jnp.asarray(cells["static_com_kd_ratio"], dtype)
+    return StaticGains(kp=_rows(kp, STATIC_OTHER_KP), kd=_rows(kd, STATIC_OTHER_KD))

@@ -1,0 +1,171 @@
+"""One control step and the episode metrics, shared by both backends (pure JAX, per instance).
+
+A control step is split around the QP solve so that the jax backend can call the batched JAX
+solver and the cpu backend Clarabel with the same arithmetic on either side:
+
+    prepare(ctx, kin, dyn, q)                   -> Problem, condensed QP
+    finish(ctx, problem, qddot, state, q, qdot) -> torques, controller state, step info
+
+Metrics are a running accumulator (`Tally`) updated from a per-step `Observation` of the plant.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from slidebal import dynamics, fri, kinematics, outputs, posture
+from slidebal.controllers import sliding, static_jacobian
+from slidebal.controllers.qp_problem import Problem
+from slidebal.params import BipedParams
+from slidebal.sim import cell
+
+# Fall criteria.
+TRUNK_DROP = 0.75  # fell when the pelvis is below this fraction of its nominal height
+FOOT_TILT = 0.1  # [rad] stance foot rotated off the floor by more than this: it rolled
+FOOT_LIFT = 0.01  # [m] stance ankle raised by more than this: the foot lifted
+SWING_TOUCH = 0.002  # [m] swing sole closer to the floor than this: a step
+
+
+class Context(NamedTuple):
+    """Per-instance constants of an episode."""
+
+    chain: kinematics.Chain  # controller model (with its mass/inertia error)
+    y_set: jax.Array  # (12,) output setpoint
+    q0: jax.Array  # (n,) initial joint angles
+    sliding: sliding.SlidingGains
+    static: static_jacobian.StaticGains
+    use_static: jax.Array  # () bool
+    polygon: jax.Array  # (4,) [m] true support polygon around the stance ankle
+    pelvis_z0: jax.Array  # () [m] nominal pelvis height
+
+
+def context(cells, p: BipedParams, base: kinematics.Chain, dtype) -> Context:
+    """Contexts for a batch: cells maps parameter names to (B,) arrays; returns leaves with a B axis."""
+    cells = dict(cells)
+    q_nom = posture.nominal(base, p)  # true model: the setpoint is a property of the plant
+    y_set = posture.setpoint(base, q_nom)
+    B = np.shape(cells["dx"])
+    q0 = jax.vmap(lambda dx, dy: posture.displaced(base, q_nom, dx, dy))(
+        jnp.asarray(cells["dx"], dtype), jnp.asarray(cells["dy"], dtype))
+    bcast = lambda x: jnp.broadcast_to(x, B + jnp.shape(x))  # noqa: E731
+    chains = jax.vmap(lambda me, ie: kinematics.scale_inertia(jax.tree.map(jnp.asarray, base), me, ie))(
+        jnp.asarray(cells["mass_error"], dtype), jnp.asarray(cells["inertia_error"], dtype))
+    kin0 = kinematics.kinematics(base, q_nom, jnp.zeros_like(q_nom))
+    joint_inertia = jnp.diag(dynamics.dynamics(kin0, base.mass, base.inertia).H)
+    return Context(
+        chain=chains, y_set=bcast(y_set), q0=q0,
+        sliding=cell.sliding_gains(cells, p, dtype, joint_inertia), static=cell.static_gains(cells, dtype),
+        use_static=jnp.asarray(cells["controller"]) == cell.CONTROLLERS.index("static"),
+        polygon=bcast(jnp.asarray(p.support_polygon(), dtype)), pelvis_z0=bcast(kin0.pelvis[2]),
+    )
+
+
+def quantities(ctx: Context, q, qdot):
+    """Controller kinematics and dynamics from the JAX chain (the jax backend)."""
+    kin = kinematics.kinematics(ctx.chain, q, qdot)
+    return kin, dynamics.dynamics(kin, ctx.chain.mass, ctx.chain.inertia)
+
+
+def prepare(ctx: Context, kin, dyn, q):
+    out = outputs.outputs(kin, ctx.chain.mass)
+    return sliding.prepare(kin, dyn, out, ctx.chain.mass, q, ctx.y_set, ctx.sliding)
+
+
+class StepInfo(NamedTuple):
+    fri: jax.Array  # (2,) [m] FRI the controller's model predicts for its torques
+    yddot_des: jax.Array  # (12,)
+    ycont: jax.Array  # (12,)
+    slack: jax.Array  # (12,) zero for the static controller
+    tau: jax.Array  # (n,) [N m] to the plant
+
+
+def finish(ctx: Context, pr: Problem, qddot, state: sliding.SlidingState, q, qdot, dt):
+    cmd, next_state = sliding.finish(pr, qddot, state, q, qdot, ctx.sliding, dt)
+    tau_static = static_jacobian.torques(pr.out, pr.dyn, ctx.chain.mass, ctx.y_set, ctx.static,
+                                         ctx.polygon, ctx.sliding.limits.torque)
+    tau = jnp.where(ctx.use_static, tau_static, cmd.tau_plant)
+    tau_model = jnp.where(ctx.use_static, tau_static, cmd.tau)
+    qddot_model = jnp.linalg.solve(pr.dyn.H, tau_model - pr.dyn.bias)  # the model's prediction
+    fri_xy, _ = fri.point(fri.affine(pr.kin, ctx.chain.mass, pr.dyn.inertia), qddot_model)
+    slack = jnp.where(ctx.use_static, 0.0, cmd.slack)
+    return tau, next_state, StepInfo(fri_xy, pr.yddot_des, cmd.ycont, slack, tau)
+
+
+class Observation(NamedTuple):
+    """What the metrics need from the plant after a control step."""
+
+    com: jax.Array  # (3,) [m] whole-body COM
+    pelvis_z: jax.Array  # () [m]
+    foot_tilt_cos: jax.Array  # () cos of the stance foot's tilt from flat
+    ankle_z: jax.Array  # () [m] stance ankle height
+    swing_min_z: jax.Array  # () [m] lowest point of the swing sole
+    cop: jax.Array  # (2,) [m] centre of pressure of the floor's contact forces
+
+
+def sole_min_z(pos, rot, half):
+    """Lowest z [m] of a box with centre pos (3,), rotation rot (3, 3), half sizes half (3,)."""
+    return pos[2] - jnp.sum(jnp.abs(rot[2]) * half)
+
+
+class Tally(NamedTuple):
+    """Running episode metrics."""
+
+    fell: jax.Array  # () bool
+    fall_time: jax.Array  # () [s], nan until a fall
+    unsettled_until: jax.Array  # () [s] last time the COM was outside the tolerance
+    min_fri_margin: jax.Array  # () [m]
+    min_cop_margin: jax.Array  # () [m]
+    slack_integral: jax.Array  # () integral of |slack|^2 dt [(m/s^2)^2 s]
+    torque_integral: jax.Array  # () integral of |tau|^2 dt [N^2 m^2 s]
+    max_joint_use: jax.Array  # () max |q - mid| / half range
+    com: jax.Array  # (3,) last COM [m]
+    com_speed: jax.Array  # () [m/s] last horizontal COM speed
+    com_error: jax.Array  # () [m] last horizontal COM error
+
+
+def start_tally(ctx: Context, com0) -> Tally:
+    z = jnp.zeros((), com0.dtype)
+    return Tally(jnp.array(False), jnp.full((), jnp.nan, com0.dtype), z, jnp.full((), jnp.inf, com0.dtype),
+                 jnp.full((), jnp.inf, com0.dtype), z, z, z, com0, z, jnp.linalg.norm(com0[:2] - ctx.y_set[:2]))
+
+
+def update(tally: Tally, ctx: Context, obs: Observation, info: StepInfo, q, t, dt, com_tolerance) -> Tally:
+    lim = ctx.sliding.limits
+    fell_now = ((obs.pelvis_z < TRUNK_DROP * ctx.pelvis_z0) | (obs.foot_tilt_cos < jnp.cos(FOOT_TILT))
+                | (obs.ankle_z > ctx.chain.body_pos[0, 2] + FOOT_LIFT) | (obs.swing_min_z < SWING_TOUCH)
+                | ~jnp.all(jnp.isfinite(obs.com)))
+    live = ~tally.fell
+    error = jnp.linalg.norm(obs.com[:2] - ctx.y_set[:2])
+    speed = jnp.linalg.norm(obs.com[:2] - tally.com[:2]) / dt
+    mid, half = 0.5 * (lim.q_max + lim.q_min), 0.5 * (lim.q_max - lim.q_min)
+    keep = lambda new, old: jnp.where(live, new, old)  # noqa: E731  freeze after a fall
+    return Tally(
+        fell=tally.fell | fell_now,
+        fall_time=jnp.where(live & fell_now, t, tally.fall_time),
+        unsettled_until=keep(jnp.where(error > com_tolerance, t, tally.unsettled_until), tally.unsettled_until),
+        min_fri_margin=keep(jnp.minimum(tally.min_fri_margin, fri.margin(info.fri, ctx.polygon)), tally.min_fri_margin),
+        min_cop_margin=keep(jnp.minimum(tally.min_cop_margin, fri.margin(obs.cop, ctx.polygon)), tally.min_cop_margin),
+        slack_integral=keep(tally.slack_integral + dt * jnp.sum(info.slack[:2] ** 2), tally.slack_integral),
+        torque_integral=keep(tally.torque_integral + dt * jnp.sum(info.tau**2), tally.torque_integral),
+        max_joint_use=keep(jnp.maximum(tally.max_joint_use, jnp.max(jnp.abs(q - mid) / half)), tally.max_joint_use),
+        com=obs.com, com_speed=keep(speed, tally.com_speed), com_error=keep(error, tally.com_error),
+    )
+
+
+def metrics(tally: Tally, velocity_tolerance, com_tolerance, dt) -> dict:
+    success = (~tally.fell) & (tally.com_error < com_tolerance) & (tally.com_speed < velocity_tolerance)
+    return dict(
+        success=success, fell=tally.fell, fall_time=tally.fall_time,
+        settle_time=jnp.where(success, tally.unsettled_until + dt, jnp.nan),
+        min_fri_margin=tally.min_fri_margin, min_cop_margin=tally.min_cop_margin,
+        slack_integral=tally.slack_integral, torque_integral=tally.torque_integral,
+        max_joint_use=tally.max_joint_use, final_com_error=tally.com_error,
+    )
+
+
+METRICS = ("success", "fell", "fall_time", "settle_time", "min_fri_margin", "min_cop_margin",
+           "slack_integral", "torque_integral", "max_joint_use", "final_com_error")

@@ -1,0 +1,109 @@
+"""The cpu backend: MuJoCo C plant, controller quantities from the C API, Clarabel; float64.
+
+One episode at a time in a process; `rollout` spreads a batch over a process pool, one worker per
+core. The arithmetic around the QP (outputs, PD law, QP construction, sliding term, static
+controller, metrics) is the jax backend's own functions, jitted once per process on the CPU.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import functools
+import os
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from slidebal import capi, kinematics, model, plant
+from slidebal.params import BipedParams
+from slidebal.plant import controller_joints
+from slidebal.qp import solve_qp
+from slidebal.qp.reference import solve_reference
+from slidebal.qp.types import Status
+from slidebal.sim import episode, observe
+from slidebal.sim.rollout_jax import Trace
+from slidebal.simulator import Settings
+
+
+@functools.lru_cache(maxsize=4)
+def _jitted(p: BipedParams):
+    base = kinematics.chain_from_model(model.controller_model(p), jnp.float64)
+    context = jax.jit(lambda cells: episode.context(cells, p, base, jnp.float64))
+    prepare = jax.jit(episode.prepare)
+    finish = jax.jit(episode.finish)
+    update = jax.jit(episode.update, static_argnums=(7,))
+    elastic = jax.jit(lambda qp: solve_qp(*qp, elastic=True))
+    return context, prepare, finish, update, elastic
+
+
+def _solve(qp, elastic):
+    """Clarabel; where the hard constraints are infeasible, the JAX solver's elastic mode."""
+    sol = solve_reference(*(None if a is None else np.asarray(a) for a in qp))
+    if sol.status == Status.SOLVED:
+        return np.asarray(sol.x), True
+    return np.asarray(elastic(qp).x), False
+
+
+def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), keep_trace: bool = False):
+    """One episode; cell maps parameter names to scalars. Returns (metrics dict, Trace or None)."""
+    p = dataclasses.replace(p, timestep=settings.sim_dt)
+    with jax.enable_x64(True):
+        context, prepare, finish, update, elastic = _jitted(p)
+        ctx = jax.tree.map(lambda x: x[0], context({k: np.asarray([v]) for k, v in cell.items()}))
+        m = model.plant_model(p)
+        d = mujoco.MjData(m)
+        cm = model.scaled_controller_model(p, float(cell["mass_error"]), float(cell["inertia_error"]))
+        cd = mujoco.MjData(cm)
+        d.qpos[:] = np.asarray(plant.initial_qpos(ctx.q0, p))
+        mujoco.mj_forward(m, d)
+        ids = observe.Ids.of(m)
+        state = episode.sliding.initial_state(ctx.q0)
+        tally = episode.start_tally(ctx, jnp.asarray(d.subtree_com[1]))
+        dt = settings.sim_dt * settings.control_every
+        n_control = int(round(settings.duration / dt))
+        per_trace = max(1, settings.trace_every // settings.control_every)
+        samples = []
+        joints = jax.jit(controller_joints)
+        for k in range(n_control):
+            q, qdot = (np.asarray(x) for x in joints(d.qpos, d.qvel))
+            kin, dyn = capi.evaluate(cm, cd, q, qdot)
+            pr, qp = prepare(ctx, kin, dyn, q)
+            x, _ = _solve(qp, elastic)
+            tau, state, info = finish(ctx, pr, x, state, q, qdot, dt)
+            d.ctrl[:] = np.asarray(tau)
+            for _ in range(settings.control_every):
+                mujoco.mj_step(m, d)
+            obs = observe.observation(d, ids)
+            tally = update(tally, ctx, obs, info, q, (k + 1) * dt, dt, settings.com_tolerance)
+            if keep_trace and (k + 1) % per_trace == 0:
+                samples.append(Trace(t=(k + 1) * dt, qpos=d.qpos.copy(), com=obs.com, cop=obs.cop, fri=info.fri,
+                                     yddot_des=info.yddot_des, ycont=info.ycont, slack=info.slack,
+                                     y=pr.out.y, tau=info.tau))
+            if bool(tally.fell) and not keep_trace:
+                break  # metrics are frozen after a fall
+        result = episode.metrics(tally, settings.velocity_tolerance, settings.com_tolerance, dt)
+        metrics = {k: np.asarray(v).item() for k, v in result.items()}
+        trace = Trace(*(np.stack([np.asarray(getattr(s, f)) for s in samples]) for f in Trace._fields)) if samples else None
+        return metrics, trace
+
+
+def _worker(args):
+    cell, settings, p = args
+    return episode_cpu(cell, settings, p)[0]
+
+
+def rollout(cells, settings: Settings, p: BipedParams = BipedParams(), workers: int | None = None):
+    """cells: name -> (B,) arrays. Returns name -> (B,) metric arrays, episodes run in parallel."""
+    B = len(next(iter(cells.values())))
+    rows = [{k: np.asarray(v)[i].item() for k, v in cells.items()} for i in range(B)]
+    workers = min(B, workers or os.cpu_count() or 1)
+    if workers <= 1:
+        results = [episode_cpu(r, settings, p)[0] for r in rows]
+    else:
+        ctx = __import__("multiprocessing").get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+            results = list(pool.map(_worker, [(r, settings, p) for r in rows]))
+    return {k: np.array([r[k] for r in results]) for k in episode.METRICS}

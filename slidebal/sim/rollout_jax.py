@@ -1,0 +1,113 @@
+"""The jax backend: MJX plant + JAX controller + batched JAX QP, vmap over instances, scan over time.
+
+`rollout(cells, settings)` runs a batch of episodes in one compiled program: everything a cell
+varies is a traced (B,) array; the episode length, rates, dtype and whether to keep traces are
+static. Programs are cached per (settings, batch shape) and by JAX's persistent compilation cache.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from slidebal import kinematics, model, plant
+from slidebal.params import BipedParams
+from slidebal.qp import solve_qp
+from slidebal.sim import episode, observe
+from slidebal.simulator import Settings
+
+QP_OPTIONS = dict(elastic=True)
+
+
+class Carry(NamedTuple):
+    data: mjx.Data
+    state: object  # sliding.SlidingState
+    tally: episode.Tally
+
+
+class Trace(NamedTuple):
+    """Kept every `trace_every` plant steps: (B, T, ...)."""
+
+    t: jax.Array
+    qpos: jax.Array  # (19,)
+    com: jax.Array  # (3,)
+    cop: jax.Array  # (2,)
+    fri: jax.Array  # (2,)
+    yddot_des: jax.Array  # (12,)
+    ycont: jax.Array  # (12,)
+    slack: jax.Array  # (12,)
+    y: jax.Array  # (12,) controller outputs
+    tau: jax.Array  # (12,)
+
+
+def initial_data(mx: mjx.Model, m: mujoco.MjModel, q0, p: BipedParams):
+    """MJX data of one instance at joint angles q0 (n,), stance foot flat at the origin, at rest."""
+    d = mjx.make_data(m)
+    d = d.replace(qpos=plant.initial_qpos(q0, p).astype(d.qpos.dtype))
+    return mjx.kinematics(mx, d)
+
+
+def _control_step(mx, ctx, carry: Carry, t, settings: Settings):
+    d = carry.data
+    q, qdot = plant.controller_joints(d.qpos, d.qvel)
+    kin, dyn = episode.quantities(ctx, q, qdot)
+    pr, qp = episode.prepare(ctx, kin, dyn, q)
+    sol = solve_qp(*qp, **QP_OPTIONS)
+    dt = settings.sim_dt * settings.control_every
+    tau, state, info = episode.finish(ctx, pr, sol.x, carry.state, q, qdot, dt)
+    for _ in range(settings.control_every):
+        d = plant.step(mx, d, tau.astype(d.ctrl.dtype))
+    obs = observe.observation(d, observe.Ids.of(model.plant_model()))
+    tally = episode.update(carry.tally, ctx, obs, info, q, t, dt, settings.com_tolerance)
+    return Carry(d, state, tally), (info, pr.out.y, obs)
+
+
+@functools.lru_cache(maxsize=16)
+def _program(settings: Settings, p: BipedParams, keep_trace: bool):
+    dtype = jnp.dtype(settings.dtype)
+    m = model.plant_model(p)
+    mx = mjx.put_model(m)
+    base = kinematics.chain_from_model(model.controller_model(p), dtype)
+    dt = settings.sim_dt * settings.control_every
+    n_control = int(round(settings.duration / dt))
+    per_trace = max(1, settings.trace_every // settings.control_every)
+    n_trace = n_control // per_trace
+
+    def one(ctx):
+        d0 = initial_data(mx, m, ctx.q0, p)
+        obs0 = observe.observation(d0, observe.Ids.of(m))
+        carry = Carry(d0, episode.sliding.initial_state(ctx.q0), episode.start_tally(ctx, obs0.com.astype(dtype)))
+
+        def inner(carry, k):
+            return _control_step(mx, ctx, carry, (k + 1) * dt, settings)
+
+        def outer(carry, k0):
+            carry, (info, y, obs) = jax.lax.scan(inner, carry, k0 + jnp.arange(per_trace))
+            last = lambda x: x[-1]  # noqa: E731
+            sample = Trace(t=(k0 + per_trace) * dt, qpos=carry.data.qpos, com=obs.com[-1], cop=obs.cop[-1],
+                           fri=last(info.fri), yddot_des=last(info.yddot_des), ycont=last(info.ycont),
+                           slack=last(info.slack), y=last(y), tau=last(info.tau))
+            return carry, (sample if keep_trace else None)
+
+        carry, trace = jax.lax.scan(outer, carry, jnp.arange(n_trace) * per_trace)
+        return episode.metrics(carry.tally, settings.velocity_tolerance, settings.com_tolerance, dt), trace
+
+    def run(cells):
+        ctx = episode.context(cells, p, base, dtype)
+        return jax.vmap(one)(ctx)
+
+    return jax.jit(run)
+
+
+def rollout(cells, settings: Settings, p: BipedParams = BipedParams(), keep_trace: bool = False):
+    """cells: parameter name -> (B,) arrays (NumPy or sharded jax.Array). Returns (metrics, trace)."""
+    p = dataclasses.replace(p, timestep=settings.sim_dt)
+    with jax.enable_x64(settings.dtype == "float64"):
+        return _program(settings, p, keep_trace)(dict(cells))
