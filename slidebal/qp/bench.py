@@ -53,7 +53,7 @@ def bench_clarabel(count: int, seed: int = 0) -> dict:
     solutions = [solve_reference(*[None if a is None else a[i] for a in qp]) for i in range(count)]
     wall_s = time.perf_counter() - start
     return dict(part="qp", solver="clarabel", device="cpu", batch=1, dtype="float64",
-                rate=count / wall_s, compile_s=0.0, wall_s=wall_s, iterations=float("nan"),
+                rate=count / wall_s, compile_s=0.0, wall_s=wall_s, iterations=None,
                 converged_fraction=float(np.mean([s.converged for s in solutions])))
 
 
@@ -75,6 +75,8 @@ def format_table(records) -> str:
     def cell(key, value):
         if key == "rate":
             return f"{value:,.0f}/s"
+        if value is None:
+            return "-"
         if isinstance(value, float):
             return f"{value:.4g}"
         return str(value)
