@@ -19,9 +19,9 @@ import tomllib
 import traceback
 
 from slidebal.errors import InputError
+from slidebal.plants import BACKENDS
 
 SWEEPS = pathlib.Path(__file__).resolve().parent.parent / "sweeps"  # the shipped configs
-BACKENDS = ("jax", "cpu", "auto")
 CONTROLLERS = ("sliding", "static")
 
 

@@ -41,6 +41,7 @@ import pydantic
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
 
 from slidebal.errors import InputError
+from slidebal.plants import BACKENDS, PLANTS
 from slidebal.simulator import Parameter, Settings
 
 _STRICT = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
@@ -109,7 +110,7 @@ class Case(BaseModel):
         return dict(self.__pydantic_extra__)
 
 
-def _positive_settings() -> dict[str, Any]:
+def _settings_fields() -> dict[str, Any]:
     """Settings' fields as a pydantic model's fields, with the constraints each needs."""
     constraints = {
         "duration": Field(gt=0),
@@ -127,7 +128,7 @@ def _positive_settings() -> dict[str, Any]:
     return fields
 
 
-SettingsTable = pydantic.create_model("SettingsTable", __config__=_STRICT, **_positive_settings())
+SettingsTable = pydantic.create_model("SettingsTable", __config__=_STRICT, **_settings_fields())
 
 
 class SweepConfig(BaseModel):
@@ -135,8 +136,8 @@ class SweepConfig(BaseModel):
 
     model_config = _STRICT
     name: str = Field(default="sweep", min_length=1)
-    plant: Literal["biped", "fake"] = "biped"
-    backend: Literal["jax", "cpu", "auto"] = "auto"
+    plant: Literal[PLANTS] = "biped"
+    backend: Literal[BACKENDS] = "auto"
     batch_size: int = Field(default=256, ge=1)
     out: str | None = None
     settings: SettingsTable = Field(default_factory=SettingsTable)
