@@ -41,7 +41,7 @@ import jax
 import jax.numpy as jnp
 
 from slidebal.qp import kkt
-from slidebal.qp.scaling import Scaling, equilibrate, standard_form
+from slidebal.qp.scaling import Scaling, equilibrate
 from slidebal.qp.types import QP, Solution, Status
 
 _RUNNING = -1
