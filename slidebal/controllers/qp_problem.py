@@ -173,7 +173,8 @@ def full(pr: Problem, lim: Limits, w: Weights) -> QP:
     qlo, qhi = _joint_bounds(pr, lim)
     lb = (-big).at[L.qddot].set(qlo).at[L.tau].set(-lim.torque)
     ub = big.at[L.qddot].set(qhi).at[L.tau].set(lim.torque)
-    return QP(P=jnp.diag(P), q=jnp.zeros(nv, dtype), G=G, h=rhs, A=A, b=b, lb=lb, ub=ub)
+    h = jnp.concatenate([rhs, fr_rhs])
+    return QP(P=jnp.diag(P), q=jnp.zeros(nv, dtype), G=G, h=h, A=A, b=b, lb=lb, ub=ub)
 
 
 def _fri_in_link_accelerations(pr: Problem):

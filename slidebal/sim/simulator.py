@@ -1,0 +1,35 @@
+"""The biped as a `slidebal.simulator.Simulator`: what the sweep engine runs."""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import jax
+import numpy as np
+
+from slidebal.sim import cell, episode
+from slidebal.simulator import Settings
+
+
+class BipedSimulator:
+    """Episodes of the 18-DOF biped on the jax (MJX) or cpu (MuJoCo C + Clarabel) backend."""
+
+    name = "biped"
+    parameters = cell.PARAMETERS
+    metrics = episode.METRICS
+
+    def __init__(self, backend: str):
+        if backend not in ("jax", "cpu"):
+            raise ValueError(f"backend must be 'jax' or 'cpu', got {backend!r}")
+        self.backend = backend
+
+    def run(self, cells: Mapping[str, np.ndarray], settings: Settings) -> dict[str, np.ndarray]:
+        if self.backend == "cpu":
+            from slidebal.sim import rollout_cpu
+
+            return rollout_cpu.rollout(cells, settings)
+        from slidebal.devices import shard
+        from slidebal.sim import rollout_jax
+
+        metrics, _ = rollout_jax.rollout(shard(dict(cells)), settings)
+        return {k: np.asarray(v) for k, v in jax.device_get(metrics).items()}

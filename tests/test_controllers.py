@@ -1,0 +1,115 @@
+"""The sliding controller's QP (full vs condensed, with Clarabel) and the controllers' torques."""
+
+import jax
+import mujoco
+import numpy as np
+import pytest
+
+import slidebal  # noqa: F401
+from slidebal import capi, fri, model
+from slidebal.controllers import qp_problem, static_jacobian
+from slidebal.params import BipedParams
+from slidebal.qp import solve_qp, solve_reference
+from slidebal.qp.types import Status
+from slidebal.sim import cell, episode, rollout_cpu
+
+
+@pytest.fixture(scope="module")
+def steps():
+    """Controller problems at a few states of a disturbed stance (float64)."""
+    p = BipedParams()
+    with jax.enable_x64(True):
+        context, prepare, _, _, _ = rollout_cpu._jitted(p)
+        cm = model.controller_model(p)
+        cd = mujoco.MjData(cm)
+        rng = np.random.default_rng(0)
+        out = []
+        for dx, dy in [(0.0, 0.0), (0.1, 0.03), (0.0, 0.07), (0.2, -0.03)]:
+            c = cell.defaults(1)
+            c["dx"][:], c["dy"][:] = dx, dy
+            ctx = jax.tree.map(lambda x: x[0], context(c))
+            q = np.asarray(ctx.q0) + rng.normal(0, 0.02, 12)
+            qdot = rng.normal(0, 0.3, 12)
+            kin, dyn = capi.evaluate(cm, cd, q, qdot)
+            pr, qp = prepare(ctx, kin, dyn, q)
+            out.append((ctx, pr, qp))
+    return out
+
+
+def _np(qp):
+    return [None if a is None else np.asarray(a) for a in qp]
+
+
+def test_full_and_condensed_qp_agree_with_clarabel(steps):
+    with jax.enable_x64(True):
+        for ctx, pr, qp in steps:
+            full = qp_problem.full(pr, ctx.sliding.limits, ctx.sliding.weights)
+            small = solve_reference(*_np(qp))
+            big = solve_reference(*_np(full))
+            assert small.status == Status.SOLVED and big.status == Status.SOLVED
+            L = qp_problem.full_layout(12)
+            np.testing.assert_allclose(big.x[L.qddot], small.x, atol=1e-5 * (1 + np.abs(small.x).max()))
+            tau = np.asarray(pr.dyn.H) @ small.x + np.asarray(pr.dyn.bias)
+            np.testing.assert_allclose(big.x[L.tau], tau, atol=1e-4 * (1 + np.abs(tau).max()))
+            # The full form's slack and controller output obey eq. 15 and eq. 8.
+            np.testing.assert_allclose(big.x[L.slack] + big.x[L.ycont], np.asarray(pr.yddot_des), atol=1e-6)
+
+
+def test_jax_solver_matches_clarabel_on_controller_qps(steps):
+    with jax.enable_x64(True):
+        for _, _, qp in steps:
+            ref = solve_reference(*_np(qp))
+            sol = solve_qp(*qp)
+            assert bool(sol.converged)
+            obj = lambda x: 0.5 * x @ np.asarray(qp.P) @ x + np.asarray(qp.q) @ x  # noqa: E731
+            assert abs(obj(np.asarray(sol.x)) - obj(ref.x)) <= 1e-6 * (1 + abs(obj(ref.x)))
+
+
+def test_qp_solution_keeps_fri_inside_the_shrunk_polygon(steps):
+    with jax.enable_x64(True):
+        for ctx, pr, qp in steps:
+            x = solve_reference(*_np(qp)).x
+            point, fz = fri.point(fri.affine(pr.kin, ctx.chain.mass, pr.dyn.inertia), x)
+            x0, x1, y0, y1 = np.asarray(ctx.sliding.limits.polygon)
+            assert float(fz) >= float(ctx.sliding.limits.fz_min) - 1e-6
+            assert x0 - 1e-6 <= point[0] <= x1 + 1e-6 and y0 - 1e-6 <= point[1] <= y1 + 1e-6
+            tau = np.asarray(pr.dyn.H) @ x + np.asarray(pr.dyn.bias)
+            assert np.all(np.abs(tau) <= np.asarray(ctx.sliding.limits.torque) + 1e-6)
+
+
+def test_static_controller_ankle_clip_matches_the_static_cop():
+    """The clip bounds put the static CoP, (-tau_pitch, tau_roll) / (M g), on the polygon edges."""
+    p = BipedParams()
+    poly = np.array(p.support_polygon())
+    with jax.enable_x64(True):
+        context, prepare, _, _, _ = rollout_cpu._jitted(p)
+        c = cell.defaults(1)
+        c["dx"][:], c["dy"][:] = 0.3, 0.1  # far outside: the virtual springs ask for large ankle torques
+        c["controller"][:] = 1
+        ctx = jax.tree.map(lambda x: x[0], context(c))
+        cm = model.controller_model(p)
+        kin, dyn = capi.evaluate(cm, mujoco.MjData(cm), np.asarray(ctx.q0), np.zeros(12))
+        pr, _ = prepare(ctx, kin, dyn, np.asarray(ctx.q0))
+        tau = static_jacobian.torques(pr.out, pr.dyn, ctx.chain.mass, ctx.y_set, ctx.static, ctx.polygon,
+                                      ctx.sliding.limits.torque)
+        weight = float(np.sum(cm.body_mass)) * 9.81
+        cop = np.array([-tau[1], tau[0]]) / weight
+        assert poly[0] - 1e-9 <= cop[0] <= poly[1] + 1e-9 and poly[2] - 1e-9 <= cop[1] <= poly[3] + 1e-9
+        # Lean forward and left: the clip is active at the toe and the left edge (or the torque limit).
+        limit = np.asarray(ctx.sliding.limits.torque)
+        assert cop[0] == pytest.approx(min(poly[1], limit[1] / weight))
+        assert cop[1] == pytest.approx(min(poly[3], limit[0] / weight))
+
+
+def test_sliding_term_is_zero_on_the_nominal_trajectory_and_opposes_errors(steps):
+    with jax.enable_x64(True):
+        ctx, pr, qp = steps[1]
+        x = solve_reference(*_np(qp)).x
+        q = np.asarray(ctx.q0)
+        state = episode.sliding.initial_state(q)
+        on_track, _ = episode.sliding.finish(pr, x, state, q, np.zeros(12), ctx.sliding, 0.002)
+        limit = np.asarray(ctx.sliding.limits.torque)
+        np.testing.assert_allclose(on_track.tau_plant, np.clip(on_track.tau, -limit, limit), atol=1e-9)
+        ahead, _ = episode.sliding.finish(pr, x, state, q + 0.01, np.zeros(12), ctx.sliding, 0.002)
+        assert np.all(np.asarray(ahead.tau_plant - on_track.tau_plant) <= 1e-12)
+        assert np.any(np.asarray(ahead.tau_plant - on_track.tau_plant) < -1e-6)
