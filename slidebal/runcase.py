@@ -1,0 +1,195 @@
+"""`slidebal run`: one episode per controller of a single case, with its traces and the paper's panels.
+
+    slidebal run --case lateral                    # a [[case]] of sweeps/paper.toml
+    slidebal run --dx 0.2 --dy 0.06 --controller sliding --set com_kp=60
+
+Writes into the out folder: trace_<controller>.csv, summary.csv (one row per controller),
+the figures of `slidebal.figures` as PNG, and README.md (what ran, and notes such as a skipped
+film strip). A fall is a result: the exit code is 0 once the episodes completed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import dataclasses
+import multiprocessing
+import pathlib
+import tomllib
+
+import numpy as np
+import pandas as pd
+
+import slidebal
+from slidebal import figures
+from slidebal.config import parse_assignment
+from slidebal.errors import InputError
+from slidebal.outputs import NAMES
+from slidebal.params import JOINTS, BipedParams
+from slidebal.plants import resolve_backend
+from slidebal.sim import cell
+from slidebal.sim.episode import METRICS
+from slidebal.simulator import Settings
+from slidebal.store import check_writable
+
+PAPER = pathlib.Path(slidebal.__file__).parents[1] / "sweeps" / "paper.toml"
+DEFAULT_DURATION = 3.0  # [s]
+TRACE_EVERY = 2  # plant steps between trace samples (4 ms at the default 2 ms step)
+FIXED = ("dx", "dy", "controller")  # set by --case/--dx/--dy and --controller, not by --set
+QPOS_NAMES = ("root_x", "root_y", "root_z", "root_qw", "root_qx", "root_qy", "root_qz", *(j.name for j in JOINTS))
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    """What one `slidebal run` simulates."""
+
+    label: str  # case name, or dx<dx>_dy<dy>
+    dx: float  # [m]
+    dy: float  # [m]
+    controllers: tuple[str, ...]
+    overrides: dict  # parameter name -> value, from --set
+    backend: str  # "jax" | "cpu"
+    settings: Settings
+
+    def cell(self, controller: str) -> dict:
+        """Parameter name -> scalar for one controller."""
+        values = {k: v[0].item() for k, v in cell.defaults(1).items()}
+        return values | self.overrides | {"dx": self.dx, "dy": self.dy,
+                                          "controller": cell.CONTROLLERS.index(controller)}
+
+
+def paper_case(name: str) -> tuple[float, float]:
+    """(dx, dy) [m] of a [[case]] of sweeps/paper.toml."""
+    cases = {c["name"]: (float(c["dx"]), float(c["dy"])) for c in tomllib.loads(PAPER.read_text()).get("case", [])}
+    if name not in cases:
+        raise InputError(f"--case {name}: no such case in {PAPER}; use one of {', '.join(cases)}")
+    return cases[name]
+
+
+def parse_overrides(assignments: list[str] | None) -> dict:
+    """--set K=V strings -> {parameter name: float}, checked against `cell.PARAMETERS`."""
+    parameters = {p.name: p for p in cell.PARAMETERS if p.name not in FIXED}
+    overrides = {}
+    for text in assignments or []:
+        key, value = parse_assignment(text)
+        if key not in parameters:
+            raise InputError(f"--set {text}: {key!r} is not a cell parameter; valid names: {', '.join(parameters)}"
+                             + (" (dx, dy and controller have their own options)" if key in FIXED else ""))
+        p = parameters[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not p.low <= value <= p.high:
+            raise InputError(f"--set {text}: {key} must be a number in [{p.low}, {p.high}] {p.unit}".rstrip())
+        overrides[key] = float(value)
+    return overrides
+
+
+def plan(args: argparse.Namespace) -> tuple[Case, pathlib.Path]:
+    """Check every input and the out folder; writes nothing."""
+    if args.case is not None:
+        label, (dx, dy) = args.case, paper_case(args.case)
+    else:
+        label, dx, dy = f"dx{args.dx:g}_dy{args.dy:g}", args.dx, args.dy
+    duration = DEFAULT_DURATION if args.duration is None else args.duration
+    if not duration > 0:
+        raise InputError(f"--duration {duration}: must be positive [s]")
+    controllers = tuple(dict.fromkeys(args.controller))  # in order, once each
+    case = Case(label, dx, dy, controllers, parse_overrides(args.set), resolve_backend(args.backend),
+                Settings(duration=duration, trace_every=TRACE_EVERY))
+    out = pathlib.Path(args.out if args.out is not None else f"results/run-{label}")
+    check_writable(out)
+    return case, out
+
+
+def _episode_cpu(job):
+    from slidebal.sim.rollout_cpu import episode_cpu
+
+    cell_, settings = job
+    return episode_cpu(cell_, settings, keep_trace=True)
+
+
+def simulate(case: Case) -> list[tuple[dict, dict]]:
+    """(metrics, trace fields as NumPy arrays) per controller, in case.controllers order."""
+    cells = [case.cell(c) for c in case.controllers]
+    if case.backend == "cpu":
+        jobs = [(c, case.settings) for c in cells]
+        if len(jobs) == 1:
+            results = [_episode_cpu(jobs[0])]
+        else:
+            with concurrent.futures.ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+                results = list(pool.map(_episode_cpu, jobs))
+        return [(metrics, trace._asdict()) for metrics, trace in results]
+    import jax
+
+    from slidebal.sim.rollout_jax import rollout
+
+    batch = {k: np.array([c[k] for c in cells], np.int32 if k == "controller" else np.float32) for k in cells[0]}
+    metrics, trace = jax.device_get(rollout(batch, case.settings, keep_trace=True))
+    return [({k: np.asarray(metrics[k])[i].item() for k in METRICS},
+             {f: np.asarray(v)[i] for f, v in trace._asdict().items()}) for i in range(len(cells))]
+
+
+def trace_table(trace: dict) -> pd.DataFrame:
+    """Trace fields ((T, ...) arrays) -> one column per scalar; see `slidebal.figures` for the names."""
+    columns = {"t": trace["t"]}  # [s]
+    columns |= {f"com_{a}": trace["com"][:, i] for i, a in enumerate("xyz")}  # [m] plant COM
+    columns |= {f"cop_{a}": trace["cop"][:, i] for i, a in enumerate("xy")}  # [m] plant centre of pressure
+    columns |= {f"fri_{a}": trace["fri"][:, i] for i, a in enumerate("xy")}  # [m] controller's predicted FRI
+    for field in ("yddot_des", "ycont", "slack", "y"):  # [m/s^2 | rad/s^2], y [m | rad]
+        columns |= {f"{field}_{name}": trace[field][:, i] for i, name in enumerate(NAMES)}
+    columns |= {f"tau_{j.name}": trace["tau"][:, i] for i, j in enumerate(JOINTS)}  # [N m]
+    columns |= {f"qpos_{name}": trace["qpos"][:, i] for i, name in enumerate(QPOS_NAMES)}
+    return pd.DataFrame(columns)
+
+
+def draw(case: Case, tables: dict[str, pd.DataFrame], qpos: dict[str, np.ndarray], out: pathlib.Path):
+    """The panels of every controller; returns (written paths, notes)."""
+    polygon = BipedParams().support_polygon()
+    paths, notes = [], []
+    for controller, table in tables.items():
+        title = f"{case.label}, {controller}"
+        paths += [figures.com_fri(table, polygon, title, out / f"{controller}_com_fri.png"),
+                  figures.com_acceleration(table, title, out / f"{controller}_com_acceleration.png"),
+                  figures.body_angles(table, title, out / f"{controller}_body_angles.png")]
+        strip, note = figures.film_strip(table.t.to_numpy(), qpos[controller], title, out / f"{controller}_film.png")
+        paths += [strip] if strip else []
+        notes += [note] if note and note not in notes else []
+    if len(tables) > 1:
+        paths.append(figures.forward_com(tables, polygon, case.label, out / "forward_com.png"))
+    return paths, notes
+
+
+def _readme(case: Case, command_line, paths, notes) -> str:
+    lines = [f"# slidebal run: {case.label}", "",
+             f"Command: `{' '.join(command_line or ['slidebal', 'run'])}`", "",
+             f"- dx = {case.dx} m, dy = {case.dy} m; controllers: {', '.join(case.controllers)}",
+             f"- backend: {case.backend}; duration {case.settings.duration} s, plant step {case.settings.sim_dt} s, "
+             f"a trace sample every {case.settings.trace_every} steps",
+             f"- overrides (--set): {case.overrides or 'none'}", "",
+             "Files: summary.csv (one row per controller), " + ", ".join(f"trace_{c}.csv" for c in case.controllers)
+             + ", " + ", ".join(p.name for p in paths)]
+    lines += ["", "Notes:", *(f"- {n}" for n in notes)] if notes else []
+    return "\n".join(lines) + "\n"
+
+
+def main(args: argparse.Namespace) -> int:
+    case, out = plan(args)
+    print(f"slidebal run {case.label}: {', '.join(case.controllers)} on {case.backend}, "
+          f"{case.settings.duration} s episodes", flush=True)
+    results = simulate(case)
+    out.mkdir(parents=True, exist_ok=True)
+    tables, qpos, rows = {}, {}, []
+    for controller, (metrics, trace) in zip(case.controllers, results):
+        tables[controller] = trace_table(trace)
+        tables[controller].to_csv(out / f"trace_{controller}.csv", index=False)
+        qpos[controller] = trace["qpos"]
+        rows.append({"controller": controller, **{k: metrics[k] for k in METRICS},
+                     "dx": case.dx, "dy": case.dy, "backend": case.backend, "duration": case.settings.duration})
+    summary = pd.DataFrame(rows)
+    summary.to_csv(out / "summary.csv", index=False)
+    paths, notes = draw(case, tables, qpos, out)
+    (out / "README.md").write_text(_readme(case, getattr(args, "command_line", None), paths, notes))
+    for note in notes:
+        print(f"note: {note}")
+    columns = ["controller", "success", "fell", "fall_time", "settle_time", "min_fri_margin", "final_com_error"]
+    print(summary[columns].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    print(f"wrote {out}")
+    return 0
