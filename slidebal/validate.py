@@ -1,0 +1,168 @@
+"""`slidebal validate`: the jax backend's parts against the cpu reference, with a verdict per check.
+
+    qp          the JAX QP solver vs Clarabel on the controller's QPs at real episode states
+    kinematics  JAX kinematics + dynamics vs MuJoCo's C API (slidebal.capi) at random states, float64
+    episode     one short episode of the same cell on the cpu and jax backends: COM trajectories
+                and outcome (only when the backend to validate resolves to jax: MJX compiles for
+                minutes on a CPU)
+
+Exit code 0 when every check that ran passed, else 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from slidebal import capi, dynamics, kinematics, model
+from slidebal.params import JOINTS, BipedParams
+from slidebal.plants import resolve_backend
+from slidebal.qp import Status, solve_qp
+from slidebal.qp.reference import solve_reference
+from slidebal.sim import cell
+from slidebal.simulator import Settings
+
+QP_TOLERANCE = 1e-4  # relative objective difference
+KINEMATICS_TOLERANCE = 1e-8  # max |jax - C| per field, relative to max(1, max |C|) of the field
+COM_TOLERANCE_MM = 5.0  # [mm] COM trajectory deviation over the first COM_WINDOW
+COM_WINDOW = 1.0  # [s]
+QP_CELL = dict(dx=0.1, dy=0.04)  # [m] a disturbance that makes the QP work
+QP_STEPS = (0, 10, 25)  # plant steps into the episode at which the QPs are taken
+EPISODE_CELL = dict(dx=0.0, dy=0.02)  # [m]
+N_RANDOM_STATES = 5
+
+
+class Check(NamedTuple):
+    name: str
+    value: float  # the worst case found
+    tolerance: float
+    unit: str
+    passed: bool
+    detail: str
+
+
+def _cell(**values) -> dict:
+    """Parameter name -> scalar: the defaults with `values` replaced."""
+    return {k: v[0].item() for k, v in cell.defaults(1).items()} | values
+
+
+def _episode_states(cell_: dict, steps, settings: Settings):
+    """(q, qdot) (n,) of the controller at the given plant steps of a cpu episode (qdot by differences)."""
+    from slidebal.sim.rollout_cpu import episode_cpu
+
+    settings = dataclasses.replace(settings, duration=(max(steps) + 2) * settings.sim_dt, trace_every=1)
+    _, trace = episode_cpu(cell_, settings, keep_trace=True)
+    q = trace.qpos[:, 7:]  # joint angles after steps 1, 2, ... (the free joint's 7 coordinates first)
+    return [(q[k], (q[k + 1] - q[k]) / settings.sim_dt) for k in steps]
+
+
+def check_qp(steps=QP_STEPS) -> Check:
+    """JAX `solve_qp` (float64) vs Clarabel on the sliding controller's QP at several states."""
+    from slidebal.sim.rollout_cpu import _jitted
+
+    settings = Settings()
+    p = dataclasses.replace(BipedParams(), timestep=settings.sim_dt)
+    cell_ = _cell(**QP_CELL, controller=cell.CONTROLLERS.index("sliding"))
+    states = _episode_states(cell_, steps, settings)
+    cm = model.controller_model(p)
+    cd = mujoco.MjData(cm)
+    objective_gaps, x_gaps = [], []
+    with jax.enable_x64(True):
+        context, prepare, *_ = _jitted(p)
+        ctx = jax.tree.map(lambda x: x[0], context({k: np.asarray([v]) for k, v in cell_.items()}))
+        solve = jax.jit(lambda qp: solve_qp(*qp))
+        for q, qdot in states:
+            kin, dyn = capi.evaluate(cm, cd, q, qdot)
+            _, qp = prepare(ctx, kin, dyn, q)
+            qp = tuple(None if a is None else np.asarray(a) for a in qp)
+            ours, ref = solve(qp), solve_reference(*qp)
+            if int(ours.status) != Status.SOLVED or ref.status != Status.SOLVED:
+                return Check("qp", np.inf, QP_TOLERANCE, "rel", False,
+                             f"not solved: jax {Status(int(ours.status)).name}, clarabel {Status(int(ref.status)).name}")
+            f = lambda x: 0.5 * x @ qp[0] @ x + qp[1] @ x  # noqa: E731  the objective
+            x_ours = np.asarray(ours.x)
+            objective_gaps.append(abs(f(x_ours) - f(ref.x)) / max(1.0, abs(f(ref.x))))
+            x_gaps.append(np.max(np.abs(x_ours - ref.x)))
+    worst = max(objective_gaps)
+    return Check("qp", worst, QP_TOLERANCE, "rel", worst <= QP_TOLERANCE,
+                 f"{len(states)} QPs (n = {len(qp[1])}) at plant steps {', '.join(map(str, steps))}; "
+                 f"max |x_jax - x_clarabel| = {max(x_gaps):.2e}")
+
+
+def check_kinematics(n_states: int = N_RANDOM_STATES, seed: int = 0) -> Check:
+    """JAX kinematics and dynamics vs `capi.evaluate` at random states within the joint ranges."""
+    cm = model.controller_model()
+    cd = mujoco.MjData(cm)
+    low, high = np.array([j.range for j in JOINTS]).T  # [rad]
+    rng = np.random.default_rng(seed)
+    worst, worst_field = 0.0, ""
+    with jax.enable_x64(True):
+        chain = kinematics.chain_from_model(cm, jnp.float64)
+
+        @jax.jit
+        def evaluate(q, qdot):
+            kin = kinematics.kinematics(chain, q, qdot)
+            return kin, dynamics.dynamics(kin, chain.mass, chain.inertia)
+
+        for _ in range(n_states):
+            q, qdot = rng.uniform(low, high), rng.normal(0.0, 1.5, len(JOINTS))  # [rad], [rad/s]
+            ours, ref = evaluate(q, qdot), capi.evaluate(cm, cd, q, qdot)
+            for group_ours, group_ref in zip(ours, ref):
+                for name in group_ref._fields:
+                    a, b = np.asarray(getattr(group_ours, name)), np.asarray(getattr(group_ref, name))
+                    gap = np.max(np.abs(a - b)) / max(1.0, np.max(np.abs(b)))
+                    if gap > worst:
+                        worst, worst_field = gap, name
+    return Check("kinematics", worst, KINEMATICS_TOLERANCE, "rel", bool(worst <= KINEMATICS_TOLERANCE),
+                 f"{n_states} random states; largest in {worst_field or '-'}")
+
+
+def check_episode(duration: float) -> Check:
+    """One episode of EPISODE_CELL (sliding) on cpu and jax: max COM deviation [mm] and outcome."""
+    from slidebal.sim.rollout_cpu import episode_cpu
+    from slidebal.sim.rollout_jax import rollout
+
+    settings = Settings(duration=duration, trace_every=5)
+    cell_ = _cell(**EPISODE_CELL)
+    cpu_metrics, cpu_trace = episode_cpu(cell_, settings, keep_trace=True)
+    batch = {k: np.asarray([v], np.int32 if k == "controller" else np.float32) for k, v in cell_.items()}
+    jax_metrics, jax_trace = jax.device_get(rollout(batch, settings, keep_trace=True))
+    steps = lambda t: np.round(np.asarray(t) / settings.sim_dt).astype(int)  # noqa: E731  sample times as steps
+    common, i_cpu, i_jax = np.intersect1d(steps(cpu_trace.t), steps(jax_trace.t[0]), return_indices=True)
+    window = common * settings.sim_dt <= COM_WINDOW + 1e-9
+    deviation = 1e3 * np.max(np.linalg.norm(cpu_trace.com[i_cpu][window] - jax_trace.com[0][i_jax][window], axis=-1),
+                             initial=0.0)  # [mm]
+    outcome = lambda m: (bool(np.asarray(m["fell"]).item()), bool(np.asarray(m["success"]).item()))  # noqa: E731
+    same = outcome(cpu_metrics) == outcome(jax_metrics)
+    return Check("episode", deviation, COM_TOLERANCE_MM, "mm", bool(deviation <= COM_TOLERANCE_MM and same),
+                 f"{duration} s, {int(window.sum())} samples; (fell, success) cpu {outcome(cpu_metrics)}, "
+                 f"jax {outcome(jax_metrics)}")
+
+
+def print_table(checks: list[Check]) -> None:
+    print(f"{'check':<12} {'worst':>10} {'tolerance':>10} {'unit':<5} verdict  detail")
+    for c in checks:
+        print(f"{c.name:<12} {c.value:>10.3g} {c.tolerance:>10.3g} {c.unit:<5} "
+              f"{'PASS' if c.passed else 'FAIL':<8} {c.detail}")
+
+
+def main(args: argparse.Namespace) -> int:
+    backend = resolve_backend(args.backend)
+    checks = [check_qp(), check_kinematics()]
+    if backend == "jax":
+        duration = 0.1 if args.quick else COM_WINDOW  # [s]
+        print(f"episode check: {duration} s on cpu and jax (MJX compiles first; minutes on a CPU)", flush=True)
+        checks.append(check_episode(duration))
+    print_table(checks)
+    if backend != "jax":
+        print(f"episode check skipped: backend {args.backend!r} resolves to {backend}; "
+              "pass --backend jax to compare whole episodes (MJX compiles for minutes on a CPU)")
+    passed = all(c.passed for c in checks)
+    print("overall:", "PASS" if passed else "FAIL")
+    return 0 if passed else 1

@@ -1,0 +1,60 @@
+"""`slidebal run` on the cpu backend: files written, bad input refused before anything is written."""
+
+import pandas as pd
+import pytest
+
+from slidebal import cli
+from slidebal.sim.episode import METRICS
+
+CONTROLLERS = ("sliding", "static")
+
+
+@pytest.fixture(scope="module")
+def run_folder(tmp_path_factory):
+    """One short run of both controllers (0.2 s); returns (exit code, out folder)."""
+    out = tmp_path_factory.mktemp("run") / "case"
+    code = cli.main(["run", "--dx", "0.0", "--dy", "0.02", "--controller", *CONTROLLERS,
+                     "--backend", "cpu", "--duration", "0.2", "--out", str(out)])
+    return code, out
+
+
+def test_run_writes_summary_traces_and_figures(run_folder):
+    code, out = run_folder
+    assert code == 0
+    summary = pd.read_csv(out / "summary.csv")
+    assert list(summary.controller) == list(CONTROLLERS)
+    assert {"controller", *METRICS, "dx", "dy", "backend"} <= set(summary.columns)
+    assert (summary.backend == "cpu").all() and (summary.dy == 0.02).all()
+    for controller in CONTROLLERS:
+        trace = pd.read_csv(out / f"trace_{controller}.csv")
+        assert {"t", "com_x", "com_y", "cop_x", "fri_y", "yddot_des_com_x", "ycont_com_y", "slack_com_x",
+                "y_body_roll", "y_body_pitch", "tau_stance_knee", "qpos_root_z"} <= set(trace.columns)
+        assert len(trace) == 50 and trace.t.iloc[-1] == pytest.approx(0.2)  # a sample every 2 steps of 2 ms
+        for panel in ("com_fri", "com_acceleration", "body_angles"):
+            assert (out / f"{controller}_{panel}.png").stat().st_size > 0
+    assert (out / "forward_com.png").stat().st_size > 0
+    readme = (out / "README.md").read_text()
+    assert all(f"{c}_film.png" in readme for c in CONTROLLERS) or "film strip not rendered" in readme
+
+
+def test_unknown_parameter_is_refused_and_nothing_is_written(tmp_path, capsys):
+    out = tmp_path / "never"
+    assert cli.main(["run", "--dx", "0", "--dy", "0", "--backend", "cpu", "--set", "nokey=1", "--out", str(out)]) == 2
+    error = capsys.readouterr().err
+    assert "'nokey'" in error and "com_kp" in error
+    assert not out.exists()
+
+
+def test_out_of_range_parameter_is_refused(tmp_path, capsys):
+    out = tmp_path / "never"
+    assert cli.main(["run", "--dx", "0", "--dy", "0", "--backend", "cpu", "--set", "com_kp=-1", "--out", str(out)]) == 2
+    assert "com_kp must be a number in" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_unknown_case_is_refused(tmp_path, capsys):
+    out = tmp_path / "never"
+    assert cli.main(["run", "--case", "sideways", "--backend", "cpu", "--out", str(out)]) == 2
+    error = capsys.readouterr().err
+    assert "sideways" in error and "lateral" in error
+    assert not out.exists()
