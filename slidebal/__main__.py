@@ -1,0 +1,7 @@
+"""python -m slidebal: the command line."""
+
+import sys
+
+from slidebal.cli import main
+
+sys.exit(main())

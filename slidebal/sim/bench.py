@@ -1,0 +1,70 @@
+"""`slidebal bench rollout`: closed-loop instance-steps per second of the jax backend.
+
+One record per (batch, dtype): the plant step, controller and QP of B instances over an episode,
+timed after compilation. JSON lines with part, device, batch, dtype, rate (instance-steps/s),
+compile_s, wall_s, steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import jax
+import numpy as np
+
+from slidebal.sim import cell, rollout_jax
+from slidebal.simulator import Settings
+
+
+def _cells(batch: int) -> dict[str, np.ndarray]:
+    """A mix of both controllers over a spread of displacements inside and outside the foot."""
+    cells = cell.defaults(batch)
+    rng = np.random.default_rng(0)
+    cells["dx"][:] = rng.uniform(-0.05, 0.25, batch)
+    cells["dy"][:] = rng.uniform(-0.08, 0.08, batch)
+    cells["controller"][:] = np.arange(batch) % 2
+    return cells
+
+
+def measure(batch: int, dtype: str, duration: float) -> dict:
+    from slidebal.devices import shard
+
+    settings = Settings(duration=duration, dtype=dtype)
+    cells = shard(_cells(batch))
+    t0 = time.perf_counter()
+    jax.block_until_ready(rollout_jax.rollout(cells, settings))
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    metrics, _ = rollout_jax.rollout(cells, settings)
+    jax.block_until_ready(metrics)
+    wall = time.perf_counter() - t0
+    steps = int(round(duration / settings.sim_dt))
+    return dict(part="rollout", device=jax.devices()[0].device_kind, devices=jax.device_count(), batch=batch,
+                dtype=dtype, steps=steps, rate=batch * steps / wall, compile_s=first - wall, wall_s=wall,
+                fell_fraction=float(np.mean(np.asarray(metrics["fell"]))))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="slidebal bench rollout", description=__doc__)
+    ap.add_argument("--batches", type=int, nargs="+", default=[256, 4096])
+    ap.add_argument("--dtypes", nargs="+", default=["float32"], choices=["float32", "float64"])
+    ap.add_argument("--duration", type=float, default=0.5, help="[s] simulated time per instance")
+    ap.add_argument("--json", help="append JSON lines here")
+    args = ap.parse_args(argv)
+    for dtype in args.dtypes:
+        for batch in args.batches:
+            rec = measure(batch, dtype, args.duration)
+            print(f"{rec['device']:>24} B={batch:>7} {dtype}: {rec['rate']:.3e} instance-steps/s "
+                  f"(compile {rec['compile_s']:.1f} s, run {rec['wall_s']:.2f} s, fell {rec['fell_fraction']:.2f})",
+                  flush=True)
+            if args.json:
+                with open(args.json, "a") as f:
+                    f.write(json.dumps(rec) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
