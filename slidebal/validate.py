@@ -33,7 +33,7 @@ KINEMATICS_TOLERANCE = 1e-8  # max |jax - C| per field, relative to max(1, max |
 COM_TOLERANCE_MM = 5.0  # [mm] COM trajectory deviation over the first COM_WINDOW
 COM_WINDOW = 1.0  # [s]
 QP_CELL = dict(dx=0.1, dy=0.04)  # [m] a disturbance that makes the QP work
-QP_STEPS = (0, 10, 25)  # plant steps into the episode at which the QPs are taken
+QP_STEPS = (10, 25)  # plant steps into the episode after which QPs are taken (besides the initial posture)
 EPISODE_CELL = dict(dx=0.0, dy=0.02)  # [m]
 N_RANDOM_STATES = 5
 
@@ -53,23 +53,23 @@ def _cell(**values) -> dict:
 
 
 def _episode_states(cell_: dict, steps, settings: Settings):
-    """(q, qdot) (n,) of the controller at the given plant steps of a cpu episode (qdot by differences)."""
+    """(q, qdot) (n,) of the controller after each number of plant steps of a cpu episode (qdot by differences)."""
     from slidebal.sim.rollout_cpu import episode_cpu
 
-    settings = dataclasses.replace(settings, duration=(max(steps) + 2) * settings.sim_dt, trace_every=1)
+    settings = dataclasses.replace(settings, duration=(max(steps) + 1) * settings.sim_dt, trace_every=1)
     _, trace = episode_cpu(cell_, settings, keep_trace=True)
-    q = trace.qpos[:, 7:]  # joint angles after steps 1, 2, ... (the free joint's 7 coordinates first)
-    return [(q[k], (q[k + 1] - q[k]) / settings.sim_dt) for k in steps]
+    q = trace.qpos[:, 7:]  # [rad] joint angles after steps 1, 2, ... (the free joint's 7 coordinates first)
+    return [(q[k - 1], (q[k] - q[k - 1]) / settings.sim_dt) for k in steps]
 
 
 def check_qp(steps=QP_STEPS) -> Check:
-    """JAX `solve_qp` (float64) vs Clarabel on the sliding controller's QP at several states."""
+    """JAX `solve_qp` (float64) vs Clarabel on the sliding controller's QP at the initial posture (at
+    rest) and after each number of plant steps of a cpu episode."""
     from slidebal.sim.rollout_cpu import _jitted
 
     settings = Settings()
     p = dataclasses.replace(BipedParams(), timestep=settings.sim_dt)
     cell_ = _cell(**QP_CELL, controller=cell.CONTROLLERS.index("sliding"))
-    states = _episode_states(cell_, steps, settings)
     cm = model.controller_model(p)
     cd = mujoco.MjData(cm)
     objective_gaps, x_gaps = [], []
@@ -77,6 +77,8 @@ def check_qp(steps=QP_STEPS) -> Check:
         context, prepare, *_ = _jitted(p)
         ctx = jax.tree.map(lambda x: x[0], context({k: np.asarray([v]) for k, v in cell_.items()}))
         solve = jax.jit(lambda qp: solve_qp(*qp))
+        q0 = np.asarray(ctx.q0)
+        states = [(q0, np.zeros_like(q0)), *_episode_states(cell_, steps, settings)]
         for q, qdot in states:
             kin, dyn = capi.evaluate(cm, cd, q, qdot)
             _, qp = prepare(ctx, kin, dyn, q)
@@ -89,9 +91,9 @@ def check_qp(steps=QP_STEPS) -> Check:
             x_ours = np.asarray(ours.x)
             objective_gaps.append(abs(f(x_ours) - f(ref.x)) / max(1.0, abs(f(ref.x))))
             x_gaps.append(np.max(np.abs(x_ours - ref.x)))
-    worst = max(objective_gaps)
+    worst = float(max(objective_gaps))
     return Check("qp", worst, QP_TOLERANCE, "rel", worst <= QP_TOLERANCE,
-                 f"{len(states)} QPs (n = {len(qp[1])}) at plant steps {', '.join(map(str, steps))}; "
+                 f"{len(states)} QPs (n = {len(qp[1])}) at rest and after {', '.join(map(str, steps))} plant steps; "
                  f"max |x_jax - x_clarabel| = {max(x_gaps):.2e}")
 
 
@@ -119,7 +121,7 @@ def check_kinematics(n_states: int = N_RANDOM_STATES, seed: int = 0) -> Check:
                     gap = np.max(np.abs(a - b)) / max(1.0, np.max(np.abs(b)))
                     if gap > worst:
                         worst, worst_field = gap, name
-    return Check("kinematics", worst, KINEMATICS_TOLERANCE, "rel", bool(worst <= KINEMATICS_TOLERANCE),
+    return Check("kinematics", float(worst), KINEMATICS_TOLERANCE, "rel", bool(worst <= KINEMATICS_TOLERANCE),
                  f"{n_states} random states; largest in {worst_field or '-'}")
 
 
@@ -140,7 +142,7 @@ def check_episode(duration: float) -> Check:
                              initial=0.0)  # [mm]
     outcome = lambda m: (bool(np.asarray(m["fell"]).item()), bool(np.asarray(m["success"]).item()))  # noqa: E731
     same = outcome(cpu_metrics) == outcome(jax_metrics)
-    return Check("episode", deviation, COM_TOLERANCE_MM, "mm", bool(deviation <= COM_TOLERANCE_MM and same),
+    return Check("episode", float(deviation), COM_TOLERANCE_MM, "mm", bool(deviation <= COM_TOLERANCE_MM and same),
                  f"{duration} s, {int(window.sum())} samples; (fell, success) cpu {outcome(cpu_metrics)}, "
                  f"jax {outcome(jax_metrics)}")
 

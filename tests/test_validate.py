@@ -6,7 +6,7 @@ from slidebal import validate
 
 
 def test_qp_check_passes():
-    check = validate.check_qp(steps=(0, 10))
+    check = validate.check_qp(steps=(10,))
     assert check.passed, check
 
 
