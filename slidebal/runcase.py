@@ -66,19 +66,27 @@ def paper_case(name: str) -> tuple[float, float]:
     return cases[name]
 
 
+PARAMETERS = {p.name: p for p in cell.PARAMETERS}
+
+
+def checked(name: str, value, where: str) -> float:
+    """`value` as a float if it is a number within the bounds of parameter `name`, else InputError."""
+    p = PARAMETERS[name]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not p.low <= value <= p.high:
+        raise InputError(f"{where}: {name} must be a number in [{p.low}, {p.high}] {p.unit}".rstrip())
+    return float(value)
+
+
 def parse_overrides(assignments: list[str] | None) -> dict:
     """--set K=V strings -> {parameter name: float}, checked against `cell.PARAMETERS`."""
-    parameters = {p.name: p for p in cell.PARAMETERS if p.name not in FIXED}
+    settable = [name for name in PARAMETERS if name not in FIXED]
     overrides = {}
     for text in assignments or []:
         key, value = parse_assignment(text)
-        if key not in parameters:
-            raise InputError(f"--set {text}: {key!r} is not a cell parameter; valid names: {', '.join(parameters)}"
+        if key not in settable:
+            raise InputError(f"--set {text}: {key!r} is not a cell parameter; valid names: {', '.join(settable)}"
                              + (" (dx, dy and controller have their own options)" if key in FIXED else ""))
-        p = parameters[key]
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not p.low <= value <= p.high:
-            raise InputError(f"--set {text}: {key} must be a number in [{p.low}, {p.high}] {p.unit}".rstrip())
-        overrides[key] = float(value)
+        overrides[key] = checked(key, value, f"--set {text}")
     return overrides
 
 
@@ -88,6 +96,7 @@ def plan(args: argparse.Namespace) -> tuple[Case, pathlib.Path]:
         label, (dx, dy) = args.case, paper_case(args.case)
     else:
         label, dx, dy = f"dx{args.dx:g}_dy{args.dy:g}", args.dx, args.dy
+    dx, dy = checked("dx", dx, f"--dx {dx}"), checked("dy", dy, f"--dy {dy}")
     duration = DEFAULT_DURATION if args.duration is None else args.duration
     if not duration > 0:
         raise InputError(f"--duration {duration}: must be positive [s]")
