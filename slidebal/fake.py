@@ -124,5 +124,6 @@ class FakeSimulator:
         self.backend = backend
 
     def run(self, cells, settings: Settings) -> dict[str, np.ndarray]:
-        arrays = devices.shard({p.name: np.asarray(cells[p.name]) for p in PARAMETERS})
-        return {name: np.asarray(v) for name, v in simulate(arrays, settings).items()}
+        with jax.enable_x64(settings.dtype == "float64"):
+            arrays = devices.shard({p.name: np.asarray(cells[p.name]) for p in PARAMETERS})
+            return {name: np.asarray(v) for name, v in simulate(arrays, settings).items()}

@@ -40,7 +40,7 @@ class Settings:
     com_tolerance: float = 0.02  # [m] success: horizontal COM error at the end
     velocity_tolerance: float = 0.05  # [m/s] success: COM speed at the end
     trace_every: int = 10  # plant steps between kept trace samples
-    dtype: str = "float32"  # jax backend precision: "float32" | "float64"
+    dtype: str = "float64"  # jax backend precision; float32 is faster but its QPs put COM traces ~1 mm apart from the cpu reference within 50 ms
     seed: int = 0
 
 
