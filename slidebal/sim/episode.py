@@ -23,6 +23,11 @@ from slidebal.controllers.qp_problem import Problem
 from slidebal.params import BipedParams
 from slidebal.sim import cell
 
+# The controller's QP solve: elastic, so an infeasible step still gets an answer; the L1 penalty
+# [cost per N m or rad/s^2 of violation] is far above the constraints' multipliers, so it is exact
+# whenever the hard problem is feasible; 30 iterations cap the batch's stragglers (mean is ~9).
+QP_OPTIONS = dict(elastic=True, penalty=1e7, max_iter=30)
+
 # Fall criteria.
 TRUNK_DROP = 0.75  # fell when the pelvis is below this fraction of its nominal height
 FOOT_TILT = 0.1  # [rad] stance foot rotated off the floor by more than this: it rolled

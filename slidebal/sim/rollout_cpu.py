@@ -35,7 +35,7 @@ def _jitted(p: BipedParams):
     prepare = jax.jit(episode.prepare)
     finish = jax.jit(episode.finish)
     update = jax.jit(episode.update, static_argnums=(7,))
-    elastic = jax.jit(lambda qp: solve_qp(*qp, elastic=True))
+    elastic = jax.jit(lambda qp: solve_qp(*qp, **episode.QP_OPTIONS))
     return context, prepare, finish, update, elastic
 
 

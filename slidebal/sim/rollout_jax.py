@@ -23,8 +23,6 @@ from slidebal.qp import solve_qp
 from slidebal.sim import episode, observe
 from slidebal.simulator import Settings
 
-QP_OPTIONS = dict(elastic=True)
-
 
 class Carry(NamedTuple):
     data: mjx.Data
@@ -59,7 +57,7 @@ def _control_step(mx, ctx, carry: Carry, t, settings: Settings):
     q, qdot = plant.controller_joints(d.qpos, d.qvel)
     kin, dyn = episode.quantities(ctx, q, qdot)
     pr, qp = episode.prepare(ctx, kin, dyn, q)
-    sol = solve_qp(*qp, **QP_OPTIONS)
+    sol = solve_qp(*qp, **episode.QP_OPTIONS)
     dt = settings.sim_dt * settings.control_every
     tau, state, info = episode.finish(ctx, pr, sol.x, carry.state, q, qdot, dt)
     for _ in range(settings.control_every):
