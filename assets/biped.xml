@@ -10,7 +10,11 @@
     <body name="stance_foot" pos="0 0 0.06825">
       <inertial pos="0.087 0 -0.034125" mass="1.0875" diaginertia="0.00126169 0.0173612 0.0173612"/>
       <joint name="root" type="free"/>
-      <geom name="stance_sole" size="0.133 0.048125 0.034125" pos="0.087 0 -0.034125" type="box" rgba="0.3 0.3 0.35 1"/>
+      <geom name="stance_sole" size="0.133 0.048125 0.034125" pos="0.087 0 -0.034125" type="box" contype="0" conaffinity="0" rgba="0.3 0.3 0.35 1"/>
+      <geom name="stance_foot_contact0" size="0.005" pos="0.22 0.048125 -0.06325" rgba="0.3 0.3 0.35 1"/>
+      <geom name="stance_foot_contact1" size="0.005" pos="0.22 -0.048125 -0.06325" rgba="0.3 0.3 0.35 1"/>
+      <geom name="stance_foot_contact2" size="0.005" pos="-0.046 0.048125 -0.06325" rgba="0.3 0.3 0.35 1"/>
+      <geom name="stance_foot_contact3" size="0.005" pos="-0.046 -0.048125 -0.06325" rgba="0.3 0.3 0.35 1"/>
       <body name="stance_shank">
         <inertial pos="0 0 0.244093" mass="3.4875" diaginertia="0.0589487 0.0589487 0.00435938"/>
         <joint name="stance_ankle_roll" range="-0.6 0.6" axis="1 0 0" limited="true"/>
@@ -41,7 +45,11 @@
                   <inertial pos="0.087 0 -0.034125" mass="1.0875" diaginertia="0.00126169 0.0173612 0.0173612"/>
                   <joint name="swing_ankle_pitch" range="-0.8 0.8" axis="0 1 0" limited="true"/>
                   <joint name="swing_ankle_roll" range="-0.6 0.6" axis="1 0 0" limited="true"/>
-                  <geom name="swing_sole" size="0.133 0.048125 0.034125" pos="0.087 0 -0.034125" type="box" rgba="0.3 0.3 0.35 1"/>
+                  <geom name="swing_sole" size="0.133 0.048125 0.034125" pos="0.087 0 -0.034125" type="box" contype="0" conaffinity="0" rgba="0.3 0.3 0.35 1"/>
+                  <geom name="swing_foot_contact0" size="0.005" pos="0.22 0.048125 -0.06325" rgba="0.3 0.3 0.35 1"/>
+                  <geom name="swing_foot_contact1" size="0.005" pos="0.22 -0.048125 -0.06325" rgba="0.3 0.3 0.35 1"/>
+                  <geom name="swing_foot_contact2" size="0.005" pos="-0.046 0.048125 -0.06325" rgba="0.3 0.3 0.35 1"/>
+                  <geom name="swing_foot_contact3" size="0.005" pos="-0.046 -0.048125 -0.06325" rgba="0.3 0.3 0.35 1"/>
                 </body>
               </body>
             </body>

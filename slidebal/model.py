@@ -27,7 +27,8 @@ from slidebal.params import BipedParams
 
 ASSET = pathlib.Path(__file__).resolve().parents[1] / "assets" / "biped.xml"  # repo-root assets/
 LINKS = ("stance_foot", "stance_shank", "stance_thigh", "torso", "swing_thigh", "swing_shank", "swing_foot")
-FOOT_GEOMS = ("stance_sole", "swing_sole")
+SOLES = ("stance_sole", "swing_sole")  # sole boxes (shape, tilt and clearance measures)
+CONTACTS = tuple(f"{foot}_contact{i}" for foot in ("stance_foot", "swing_foot") for i in range(4))
 
 
 def _add_link(parent, name, pos, mass, com, inertia):
@@ -54,7 +55,14 @@ def _add_capsule(body, name, z0, z1, radius, y=0.0):
 
 
 def _add_foot(parent, name, pos, p: BipedParams):
-    """Foot body at the ankle, sole box below it; returns the body."""
+    """Foot body at the ankle: a sole box (shape only) and four contact spheres at its corners.
+
+    Contacts are spheres rather than the box because MJX's plane-box collision keeps only the
+    corners within 1 mm of the deepest one: on a soft floor a foot tilted by 0.2 degrees lost two
+    of its four contacts for a step (normal force 750 N -> 294 N, every ~18 steps), which C MuJoCo
+    never does. Sphere-plane contacts are the same in both. The spheres' lowest points are the
+    sole's corners, so the support polygon is the sole's outline.
+    """
     m = p.foot.mass * p.mass
     lx, ly, lz = p.foot_length, 2 * p.foot_half_width, p.ankle_z
     centre = (p.toe - 0.5 * lx, 0.0, -0.5 * lz)
@@ -64,9 +72,15 @@ def _add_foot(parent, name, pos, p: BipedParams):
     sole = body.add_geom(name=name.replace("foot", "sole"), type=mujoco.mjtGeom.mjGEOM_BOX)
     sole.size = [0.5 * lx, 0.5 * ly, 0.5 * lz]
     sole.pos = list(centre)
-    sole.friction = [p.friction, 0.005, 0.0001]
-    sole.solref = [p.contact_timeconst, 1.0]
+    sole.contype = sole.conaffinity = 0
     sole.rgba = [0.3, 0.3, 0.35, 1]
+    r = p.contact_radius
+    for i, (x, y) in enumerate([(p.toe, 1), (p.toe, -1), (-p.heel, 1), (-p.heel, -1)]):
+        ball = body.add_geom(name=f"{name}_contact{i}", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0, 0])
+        ball.pos = [x, y * p.foot_half_width, -lz + r]
+        ball.friction = [p.friction, 0.005, 0.0001]
+        ball.solref = [p.contact_timeconst, 1.0]
+        ball.rgba = [0.3, 0.3, 0.35, 1]
     return body
 
 

@@ -69,6 +69,7 @@ class BipedParams:
     hip_width: float = 0.191  # / H, between the hip joints
     joints: tuple[Joint, ...] = JOINTS
     friction: float = 1.0  # foot-floor sliding friction coefficient
+    contact_radius: float = 0.005  # [m] the sole's corner contact spheres
     contact_timeconst: float = 0.02  # [s] sole contact stiffness (MuJoCo solref time constant)
     timestep: float = 0.002  # [s] plant time step
     solver_iterations: int = 4  # MuJoCo constraint solver (Newton) iterations

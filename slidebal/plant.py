@@ -17,9 +17,9 @@ from slidebal.model import plant_model
 from slidebal.params import BipedParams
 
 N_FREE_Q, N_FREE_V = 7, 6  # free joint of the stance foot: qpos (pos 3, quat 4), qvel (lin 3, ang 3)
-# [m] resting penetration of the stance sole under the body's weight with MuJoCo's default contact
-# softness (measured); episodes start there so the floor carries the body from the first step.
-SOLE_SINK = 0.00126
+# [m] resting penetration of the stance sole's contact spheres under the body's weight (measured
+# quasi-statically at the nominal posture); episodes start there so the floor carries the body at once.
+SOLE_SINK = 0.00244
 
 
 def initial_qpos(q0, p: BipedParams = BipedParams()):

@@ -165,9 +165,10 @@ def test_plant_contact_cop_at_the_start_of_an_episode(cmodel, chain, fri_fn, q_n
 
     The CoP from the contacts (mj_contactForce) and from the free joint's constraint force
     (plant.root_wrench) agree exactly. Against the static FRI (= COM projection) they differ:
-    MuJoCo's soft contact does not start in equilibrium (every corner sunk by SOLE_SINK, so the
-    normal force is 0.89-1.09 of the weight and the foot starts to rock); the measured gap is
-    recorded in T0_DISCREPANCY_MM and bounded here.
+    MuJoCo's soft contact does not start in equilibrium (every corner sphere sunk by SOLE_SINK, so
+    the normal force is 0.85-1.2 of the weight and the foot starts to rock; with the sphere
+    contacts the gap is up to ~30 mm at the polygon's edge); the measured gap is recorded in
+    T0_DISCREPANCY_MM and bounded here.
     """
     q = np.asarray(posture.displaced(chain, q_nom, dx, dy))
     _, dyn = capi.evaluate(cmodel, mujoco.MjData(cmodel), q, np.zeros(12))
@@ -190,6 +191,6 @@ def test_plant_contact_cop_at_the_start_of_an_episode(cmodel, chain, fri_fn, q_n
     T0_DISCREPANCY_MM[(dx, dy)] = 1e3 * gap
     print(f"\n(dx, dy) = ({dx}, {dy}): contact CoP - FRI = {1e3 * (cop - np.asarray(xy))} mm, "
           f"Fz / weight = {force[2] / float(fz):.3f}")
-    assert 0.85 < force[2] / float(fz) < 1.15
+    assert 0.8 < force[2] / float(fz) < 1.2
     assert fri.margin(jnp.asarray(cop), POLYGON) > 0
-    assert gap < (2e-3 if (dx, dy) == (0.0, 0.0) else 2e-2)
+    assert gap < (2e-3 if (dx, dy) == (0.0, 0.0) else 3e-2)

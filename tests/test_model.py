@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from slidebal import model
-from slidebal.model import ASSET, FOOT_GEOMS, LINKS
+from slidebal.model import ASSET, CONTACTS, LINKS
 from slidebal.params import JOINTS, BipedParams
 
 P = BipedParams()
@@ -105,10 +105,10 @@ def test_asset_loads_as_plant(plant):
 def test_only_soles_and_floor_collide(plant, controller):
     colliding = {plant.geom(g).name for g in range(plant.ngeom)
                  if plant.geom_contype[g] or plant.geom_conaffinity[g]}
-    assert colliding == {"floor", *FOOT_GEOMS}
+    assert colliding == {"floor", *CONTACTS}
     # the soles touch the floor (contype & conaffinity), not each other (the floor is a plane)
     ids = {n: mujoco.mj_name2id(plant, mujoco.mjtObj.mjOBJ_GEOM, n) for n in colliding}
-    for sole in FOOT_GEOMS:
+    for sole in CONTACTS:
         assert plant.geom_contype[ids[sole]] & plant.geom_conaffinity[ids["floor"]]
     # the welded controller model has no floor and never needs contacts
     assert "floor" not in {controller.geom(g).name for g in range(controller.ngeom)}
