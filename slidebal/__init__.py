@@ -7,6 +7,6 @@ __version__ = "0.1.0"
 
 def sweep(config, **overrides):
     """Run a sweep config (path or mapping) and return its cells as a pandas.DataFrame."""
-    from slidebal.sweep import run_sweep
+    from slidebal.engine import run_sweep
 
     return run_sweep(config, **overrides)

@@ -44,7 +44,7 @@ def _overrides(args: argparse.Namespace) -> dict:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from slidebal.sweep import describe, execute, plan
+    from slidebal.engine import describe, execute, plan
 
     planned = plan(args.config, _overrides(args))
     if args.dry_run:
@@ -70,7 +70,7 @@ def _bench_sweep(args: argparse.Namespace) -> int:
 
     from slidebal import devices
     from slidebal.store import check_writable
-    from slidebal.sweep import execute, plan
+    from slidebal.engine import execute, plan
 
     if args.json is not None:
         check_writable(args.json.parent)

@@ -37,7 +37,7 @@ def _simulator(plant: str, backend: str) -> Simulator:
 def _run_remote(plant: str, backend: str, settings: Settings, arrays: dict[str, np.ndarray]):
     """On a worker: (metrics of the batch, the backend that ran it)."""
     from slidebal.plants import resolve_backend
-    from slidebal.sweep import run_batch
+    from slidebal.engine import run_batch
 
     return run_batch(_simulator(plant, backend), arrays, settings), resolve_backend(backend)
 

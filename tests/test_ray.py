@@ -4,7 +4,7 @@ import pandas as pd
 import pytest
 
 from slidebal.errors import InputError
-from slidebal.sweep import run_sweep
+from slidebal.engine import run_sweep
 
 
 def test_ray_missing_says_how_to_install(fake_sweep, tmp_path, monkeypatch):

@@ -5,7 +5,7 @@ import pytest
 
 from slidebal import report
 from slidebal.errors import InputError
-from slidebal.sweep import run_sweep
+from slidebal.engine import run_sweep
 
 
 def test_report_is_rebuilt_from_the_cells_file_alone(fake_sweep, tmp_path):

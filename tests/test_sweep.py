@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 
 import slidebal
-import slidebal.sweep as sweep  # the module (`from slidebal import sweep` may give the package's function)
+import slidebal.engine as sweep
 from slidebal import fake, progress, store
 from slidebal.errors import InputError
 
@@ -48,7 +48,7 @@ def test_rows_have_the_promised_columns(fake_sweep, tmp_path):
 def test_the_package_function_runs_sweeps_from_mappings(tmp_path):
     table = {"plant": "fake", "settings": {"duration": 1.0}, "grid": {"dx": [0.0, 0.1], "controller": ["static"]}}
     first = slidebal.sweep(table, out=str(tmp_path / "a"), report=False, progress_bar=False)
-    again = slidebal.sweep(table, out=str(tmp_path / "b"), report=False, progress_bar=False)  # module imported now
+    again = slidebal.sweep(table, out=str(tmp_path / "b"), report=False, progress_bar=False)  # after slidebal.engine is imported
     pd.testing.assert_frame_equal(first, again)
     assert list(first["dx"]) == [0.0, 0.1]
 
@@ -123,7 +123,7 @@ def test_resume_after_sigkill_of_a_real_process(fake_sweep, tmp_path, reference,
     code = f"""
 import os, signal
 from slidebal import store
-from slidebal.sweep import run_sweep
+from slidebal.engine import run_sweep
 original, count = store.atomic_write, [0]
 def atomic_write(path, write):
     if path.name.startswith("part-"):
@@ -148,7 +148,7 @@ def test_sharding_over_four_devices_gives_the_same_rows(fake_sweep, tmp_path, re
     out = tmp_path / "four"
     code = f"""
 from slidebal import devices
-from slidebal.sweep import execute, plan
+from slidebal.engine import execute, plan
 assert devices.device_count() == 4, devices.device_count()
 planned = plan({str(fake_sweep)!r}, {{"out": {str(out)!r}, "batch_size": 6}})
 assert planned.batch_size == 8, planned.batch_size

@@ -14,7 +14,6 @@ import statistics
 import subprocess
 import sys
 import time
-import types
 from typing import Any, Iterable, Iterator, Mapping
 
 import numpy as np
@@ -242,14 +241,3 @@ def describe(plan: Plan) -> str:
             table,
         ]
     )
-
-
-class _CallableModule(types.ModuleType):
-    """`slidebal.sweep` is both this module and the API function `slidebal.sweep(config, **overrides)`:
-    importing this module rebinds the package's attribute to the module, so the module is callable."""
-
-    def __call__(self, config: str | pathlib.Path | Mapping, **overrides: Any) -> pd.DataFrame:
-        return run_sweep(config, **overrides)
-
-
-sys.modules[__name__].__class__ = _CallableModule
