@@ -5,6 +5,8 @@ import pathlib
 import subprocess
 import sys
 
+import jax
+import jax.numpy as jnp
 import pytest
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
@@ -60,3 +62,26 @@ def run_python():
         )
 
     return run
+
+
+@pytest.fixture(scope="module")
+def x64():
+    """Float64 JAX for a whole module (modules opt in with pytestmark = usefixtures("x64"))."""
+    with jax.enable_x64(True):
+        yield
+
+
+@pytest.fixture(scope="module")
+def cmodel():
+    """The welded 12-DOF controller model (MuJoCo)."""
+    from slidebal import model
+
+    return model.controller_model()
+
+
+@pytest.fixture(scope="module")
+def chain(cmodel, x64):
+    """The controller model as JAX arrays, float64."""
+    from slidebal import kinematics
+
+    return kinematics.chain_from_model(cmodel, jnp.float64)

@@ -11,15 +11,11 @@ import pytest
 from slidebal import capi, dynamics, kinematics, model
 from slidebal.params import JOINTS, BipedParams
 
+pytestmark = pytest.mark.usefixtures("x64")  # float64 throughout (tests/conftest.py)
+
 SEEDS = range(5)
 LO, HI = np.array([j.range for j in JOINTS]).T
 ERRORS = [(1.0, 1.0), (1.25, 0.6)]  # (mass_error, inertia_error)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def x64():
-    with jax.enable_x64(True):
-        yield
 
 
 @pytest.fixture(scope="module")

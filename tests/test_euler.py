@@ -7,13 +7,9 @@ import pytest
 
 from slidebal import euler
 
+pytestmark = pytest.mark.usefixtures("x64")  # float64 throughout (tests/conftest.py)
+
 SEEDS = range(8)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def x64():
-    with jax.enable_x64(True):
-        yield
 
 
 def random_angles(rng):

@@ -9,6 +9,8 @@ import pytest
 from slidebal import capi, dynamics, fri, kinematics, model, outputs, plant, posture
 from slidebal.params import JOINTS, BipedParams
 
+pytestmark = pytest.mark.usefixtures("x64")  # float64 throughout (tests/conftest.py)
+
 P = BipedParams()
 POLYGON = P.support_polygon()
 SEEDS = range(5)
@@ -17,22 +19,6 @@ G = dynamics.GRAVITY
 # [m] (dx, dy) COM displacements inside the support polygon (x in [-0.046, 0.22], y in [-0.048, 0.048])
 DISPLACEMENTS = [(0.0, 0.0), (0.1, 0.0), (-0.03, 0.0), (0.0, 0.02), (-0.04, 0.03), (0.18, -0.04)]
 T0_DISCREPANCY_MM: dict[tuple[float, float], float] = {}  # measured |CoP - FRI| at the plant's start
-
-
-@pytest.fixture(scope="module", autouse=True)
-def x64():
-    with jax.enable_x64(True):
-        yield
-
-
-@pytest.fixture(scope="module")
-def cmodel():
-    return model.controller_model()
-
-
-@pytest.fixture(scope="module")
-def chain(cmodel, x64):
-    return kinematics.chain_from_model(cmodel, jnp.float64)
 
 
 @pytest.fixture(scope="module")

@@ -9,24 +9,10 @@ import pytest
 from slidebal import capi, euler, kinematics, model, outputs
 from slidebal.params import JOINTS
 
+pytestmark = pytest.mark.usefixtures("x64")  # float64 throughout (tests/conftest.py)
+
 SEEDS = range(5)
 LO, HI = np.array([j.range for j in JOINTS]).T
-
-
-@pytest.fixture(scope="module", autouse=True)
-def x64():
-    with jax.enable_x64(True):
-        yield
-
-
-@pytest.fixture(scope="module")
-def cmodel():
-    return model.controller_model()
-
-
-@pytest.fixture(scope="module")
-def chain(cmodel, x64):
-    return kinematics.chain_from_model(cmodel, jnp.float64)
 
 
 @pytest.fixture(scope="module")

@@ -9,21 +9,12 @@ import pytest
 from slidebal import euler, kinematics, model, outputs, posture
 from slidebal.params import JOINTS, BipedParams
 
+pytestmark = pytest.mark.usefixtures("x64")  # float64 throughout (tests/conftest.py)
+
 P = BipedParams()
 ANKLE = [posture.ROLL, posture.PITCH]
 X0, X1, Y0, Y1 = P.support_polygon()
 DISPLACEMENTS = [(0.0, 0.0), (0.15, 0.0), (-0.04, 0.03), (0.2, -0.045), (0.08, 0.045)]
-
-
-@pytest.fixture(scope="module", autouse=True)
-def x64():
-    with jax.enable_x64(True):
-        yield
-
-
-@pytest.fixture(scope="module")
-def chain(x64):
-    return kinematics.chain_from_model(model.controller_model(), jnp.float64)
 
 
 @pytest.fixture(scope="module")
