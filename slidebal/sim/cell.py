@@ -45,6 +45,10 @@ OTHER_KD = 2.0 * np.sqrt(OTHER_KP)  # critically damped [1/s]
 OTHER_SLACK_WEIGHT = np.array([100.0, 10.0, 10.0, 10.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0])
 STATIC_OTHER_KP = np.array([3000.0, 600.0, 600.0, 300.0, 300.0, 300.0, 300.0, 2.0, 2.0, 2.0])  # [N/m | N m/rad]
 STATIC_OTHER_KD = 0.1 * STATIC_OTHER_KP
+# The sliding term (eq. 18) acts on every joint but the stance ankle's two: their torques place the
+# FRI, and a correction that bypasses the QP there pushed the centre of pressure out of the foot
+# (with 10-20 % mass error the lateral case fell with the term on and recovered with it off).
+SLIDING_JOINTS = np.r_[0.0, 0.0, np.ones(10)]
 POLYGON_MARGIN = 0.01  # [m] the QP keeps the FRI this far inside the foot
 JOINT_HORIZON = 0.1  # [s] look-ahead of the joint-limit bounds
 FZ_MIN = 50.0  # [N]
@@ -76,7 +80,7 @@ def sliding_gains(cells: Mapping, p: BipedParams, dtype, joint_inertia) -> Slidi
     weights = Weights(slack=_rows(c["slack_weight_com"], OTHER_SLACK_WEIGHT),
                       torque=jnp.broadcast_to(c["torque_weight"][..., None], B + (n,)),
                       regularization=full(1e-6))
-    per_joint = lambda x: x[..., None] * jnp.asarray(joint_inertia, dtype)  # noqa: E731
+    per_joint = lambda x: x[..., None] * jnp.asarray(joint_inertia * SLIDING_JOINTS, dtype)  # noqa: E731
     return SlidingGains(
         kp=_rows(c["com_kp"], OTHER_KP), kd=_rows(c["com_kd"], OTHER_KD), weights=weights, limits=limits,
         on=c["sliding"], k=per_joint(c["sliding_k"]), slope=jnp.broadcast_to(c["sliding_lambda"][..., None], B + (n,)),
