@@ -42,9 +42,7 @@ def _jitted(p: BipedParams):
 def _solve(qp, elastic):
     """Clarabel; where the hard constraints are infeasible, the JAX solver's elastic mode."""
     sol = solve_reference(*(None if a is None else np.asarray(a) for a in qp))
-    if sol.status == Status.SOLVED:
-        return np.asarray(sol.x), True
-    return np.asarray(elastic(qp).x), False
+    return np.asarray(sol.x if sol.status == Status.SOLVED else elastic(qp).x)
 
 
 def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), keep_trace: bool = False):
@@ -71,7 +69,7 @@ def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), 
             q, qdot = (np.asarray(x) for x in joints(d.qpos, d.qvel))
             kin, dyn = capi.evaluate(cm, cd, q, qdot)
             pr, qp = prepare(ctx, kin, dyn, q)
-            x, _ = _solve(qp, elastic)
+            x = _solve(qp, elastic)
             tau, state, info = finish(ctx, pr, x, state, q, qdot, dt)
             d.ctrl[:] = np.asarray(tau)
             for _ in range(settings.control_every):
