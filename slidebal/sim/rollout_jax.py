@@ -51,17 +51,16 @@ def initial_data(mx: mjx.Model, m: mujoco.MjModel, q0, p: BipedParams):
     return mjx.kinematics(mx, d)
 
 
-def _control_step(mx, ctx, carry: Carry, t, settings: Settings):
+def _control_step(mx, ids: observe.Ids, ctx, carry: Carry, t, dt, settings: Settings):
     d = carry.data
     q, qdot = plant.controller_joints(d.qpos, d.qvel)
     kin, dyn = episode.quantities(ctx, q, qdot)
     pr, qp = episode.prepare(ctx, kin, dyn, q)
     sol = solve_qp(*qp, **episode.QP_OPTIONS)
-    dt = settings.sim_dt * settings.control_every
     tau, state, info = episode.finish(ctx, pr, sol.x, carry.state, q, qdot, dt)
     for _ in range(settings.control_every):
         d = plant.step(mx, d, tau.astype(d.ctrl.dtype))
-    obs = observe.observation(d, observe.Ids.of(model.plant_model()))
+    obs = observe.observation(d, ids)
     tally = episode.update(carry.tally, ctx, obs, info, q, t, dt, settings.com_tolerance)
     return Carry(d, state, tally), (info, pr.out.y, obs)
 
@@ -71,6 +70,7 @@ def _program(settings: Settings, p: BipedParams, keep_trace: bool):
     dtype = jnp.dtype(settings.dtype)
     m = model.plant_model(p)
     mx = mjx.put_model(m)
+    ids = observe.Ids.of(m)
     base = kinematics.chain_from_model(model.controller_model(p), dtype)
     dt = settings.sim_dt * settings.control_every
     n_control = int(round(settings.duration / dt))
@@ -79,11 +79,11 @@ def _program(settings: Settings, p: BipedParams, keep_trace: bool):
 
     def one(ctx):
         d0 = initial_data(mx, m, ctx.q0, p)
-        obs0 = observe.observation(d0, observe.Ids.of(m))
+        obs0 = observe.observation(d0, ids)
         carry = Carry(d0, episode.sliding.initial_state(ctx.q0), episode.start_tally(ctx, obs0.com.astype(dtype)))
 
         def inner(carry, k):
-            return _control_step(mx, ctx, carry, (k + 1) * dt, settings)
+            return _control_step(mx, ids, ctx, carry, (k + 1) * dt, dt, settings)
 
         def outer(carry, k0):
             carry, (info, y, obs) = jax.lax.scan(inner, carry, k0 + jnp.arange(per_trace))
