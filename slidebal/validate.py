@@ -2,6 +2,8 @@
 
     qp          the JAX QP solver vs Clarabel on the controller's QPs at real episode states
     kinematics  JAX kinematics + dynamics vs MuJoCo's C API (slidebal.capi) at random states, float64
+    plant       up to PLANT_STEPS steps of the MJX plant vs C MuJoCo's mj_step from the same states
+                and torques, float32 and float64 (only when the backend resolves to jax)
     episode     one short episode of the same cell on the cpu and jax backends: COM trajectories
                 and outcome (only when the backend to validate resolves to jax: MJX compiles for
                 minutes on a CPU)
@@ -13,14 +15,16 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import time
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+from mujoco import mjx
 
-from slidebal import capi, dynamics, kinematics, model
+from slidebal import capi, dynamics, kinematics, model, plant, posture
 from slidebal.params import JOINTS, BipedParams
 from slidebal.plants import resolve_backend
 from slidebal.qp import Status, solve_qp
@@ -35,6 +39,9 @@ COM_WINDOW = 1.0  # [s]
 QP_CELL = dict(dx=0.1, dy=0.04)  # [m] a disturbance that makes the QP work
 QP_STEPS = (10, 25)  # plant steps into the episode after which QPs are taken (besides the initial posture)
 EPISODE_CELL = dict(dx=0.0, dy=0.02)  # [m]
+PLANT_STEPS = 300
+PLANT_CELLS = ((0.0, 0.0), (0.05, 0.01))  # [m] (dx, dy) of the rigid-lean postures the plant check starts from
+PLANT_TOLERANCE_MM = {"float32": 1.0, "float64": 1e-3}  # [mm] max body-position deviation over PLANT_STEPS
 N_RANDOM_STATES = 5
 
 
@@ -147,6 +154,95 @@ def check_episode(duration: float) -> Check:
                  f"jax {outcome(jax_metrics)}")
 
 
+def plant_start(dx: float, dy: float):
+    """(qpos (19,), ctrl (12,)) float64: the rigid-lean posture of (dx, dy) [m] at rest on the floor,
+    and the controller model's gravity torques there [N m], held constant: open loop, the body
+    tips over its foot, a motion with the contacts loaded and shifting, over hundreds of steps."""
+    cm = model.controller_model()
+    with jax.enable_x64(True):
+        chain = kinematics.chain_from_model(cm, jnp.float64)
+        q = np.asarray(jax.jit(posture.displaced)(chain, jax.jit(posture.nominal)(chain), dx, dy))
+        qpos = np.asarray(plant.initial_qpos(jnp.asarray(q)))
+    _, dyn = capi.evaluate(cm, mujoco.MjData(cm), q, np.zeros(len(q)))
+    return qpos, np.asarray(dyn.gravity)
+
+
+def c_plant_run(qpos, ctrl, n: int = PLANT_STEPS):
+    """C MuJoCo from qpos (19,) under constant ctrl (12,) [N m]: qpos (n, 19) after each step and the
+    root contact force (n, 3) [N] of each step's forward pass."""
+    m = model.plant_model()
+    d = mujoco.MjData(m)
+    d.qpos[:], d.ctrl[:] = qpos, ctrl
+    qs, forces = [], []
+    for _ in range(n):
+        mujoco.mj_step(m, d)
+        qs.append(d.qpos.copy())
+        forces.append(np.array(plant.root_wrench(d)[0]))  # a copy: on MjData it is a view of qfrc_constraint
+    return np.stack(qs), np.stack(forces)
+
+
+def mjx_plant_run(qpos, ctrl, dtype, n: int = PLANT_STEPS):
+    """The MJX plant, vmapped over the leading axis of qpos (B, 19) and ctrl (B, 12), one jitted scan
+    in `dtype`: (qpos (B, n, 19), root force (B, n, 3) [N], compile seconds)."""
+    m = plant.put_model()
+    d0 = jax.vmap(lambda q: mjx.make_data(m).replace(qpos=q))(jnp.asarray(qpos, dtype))  # under the caller's x64 mode
+
+    def run(d, u):
+        def body(d, _):
+            d = plant.step(m, d, u)
+            return d, (d.qpos, plant.root_wrench(d)[0])
+
+        return jax.lax.scan(body, d, None, length=n)[1]
+
+    start = time.perf_counter()
+    compiled = jax.jit(jax.vmap(run)).lower(d0, jnp.asarray(ctrl, dtype)).compile()
+    seconds = time.perf_counter() - start
+    qs, forces = compiled(d0, jnp.asarray(ctrl, dtype))
+    return np.asarray(qs, np.float64), np.asarray(forces, np.float64), seconds
+
+
+def body_positions(qs):
+    """(n, nbody, 3) [m] world body positions of plant qpos rows (n, 19) (C forward kinematics)."""
+    m = model.plant_model()
+    d = mujoco.MjData(m)
+    out = []
+    for q in qs:
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        out.append(d.xpos.copy())
+    return np.stack(out)
+
+
+def loaded_steps(c_forces, p: BipedParams = BipedParams()) -> int:
+    """Steps before C MuJoCo's stance foot first unloads (normal force < 5 % of the weight): beyond,
+    the body is in free flight and impacts, where two contact solvers part however exact (an episode
+    counts it as a fall)."""
+    unloaded = np.nonzero(c_forces[:, 2] < 0.05 * p.mass * 9.81)[0]
+    return int(unloaded[0]) if len(unloaded) else len(c_forces)
+
+
+def check_plant(dtype: str, cells=PLANT_CELLS, n: int = PLANT_STEPS) -> Check:
+    """MJX vs C MuJoCo: the largest body-position gap [mm] from each cell's posture, over the steps
+    while the stance foot carries the body (at most n)."""
+    starts = [plant_start(dx, dy) for dx, dy in cells]
+    qpos, ctrl = (np.stack(a) for a in zip(*starts))
+    with jax.enable_x64(dtype == "float64"):
+        mjx_qs, mjx_forces, seconds = mjx_plant_run(qpos, ctrl, getattr(jnp, dtype), n)
+    gaps, moved, windows = [], [], []
+    for k, (q0, u) in enumerate(starts):
+        c_qs, c_forces = c_plant_run(q0, u, n)
+        w = loaded_steps(c_forces)
+        if not np.all(np.isfinite(mjx_qs[k, :w])):
+            return Check("plant", np.inf, PLANT_TOLERANCE_MM[dtype], "mm", False, f"MJX went non-finite from {cells[k]}")
+        gaps.append(1e3 * np.linalg.norm(body_positions(mjx_qs[k, :w]) - body_positions(c_qs[:w]), axis=-1).max())
+        moved.append(1e3 * np.linalg.norm(body_positions(c_qs[w - 1:w]) - body_positions(q0[None]), axis=-1).max())
+        windows.append(w)
+    worst = float(max(gaps))
+    return Check("plant", worst, PLANT_TOLERANCE_MM[dtype], "mm", worst <= PLANT_TOLERANCE_MM[dtype],
+                 f"{dtype}, from (dx, dy) = {list(cells)} over {windows} steps (foot loaded; at most {n}); "
+                 f"the bodies moved {', '.join(f'{v:.0f}' for v in moved)} mm; compiled in {seconds:.0f} s on {jax.default_backend()}")
+
+
 def print_table(checks: list[Check]) -> None:
     print(f"{'check':<12} {'worst':>10} {'tolerance':>10} {'unit':<5} verdict  detail")
     for c in checks:
@@ -158,6 +254,7 @@ def main(args: argparse.Namespace) -> int:
     backend = resolve_backend(args.backend)
     checks = [check_qp(), check_kinematics()]
     if backend == "jax":
+        checks += [check_plant("float32"), check_plant("float64")]
         duration = 0.1 if args.quick else COM_WINDOW  # [s]
         print(f"episode check: {duration} s on cpu and jax (MJX compiles first; minutes on a CPU)", flush=True)
         checks.append(check_episode(duration))
