@@ -3,9 +3,11 @@
 - nominal: the joint table's angles (swing leg lifted), with the stance ankle roll and pitch
   chosen so that the whole-body COM is above the stance ankle and the stance hip set to
   -(ankle + knee) so that the torso is upright.
-- displaced: the nominal posture leaned rigidly about the stance ankle (only the two stance-ankle
-  angles change) until the COM's ground projection is displaced by (dx, dy); stance foot flat, all
-  velocities zero.
+- displaced: the nominal posture leaned about the stance ankle until the COM's ground projection
+  is displaced by (dx, dy); stance foot flat, all velocities zero. Two ways (the paper shows the
+  displaced posture only as a picture): `rigid`, the whole body tilts (only the two stance-ankle
+  angles change; the torso leans with it), or `upright`, the stance leg tilts and the stance hip
+  takes the tilt back, so the torso and swing leg keep their nominal orientation.
 
 Both are small Newton solves in the two ankle angles, pure JAX (vmap over (dx, dy)); the cpu and
 jax backends call the same jitted function, so both start from identical states.
@@ -40,22 +42,31 @@ def _solve_ankle(chain, q_of_ankle, target, ankle0):
     return jax.lax.fori_loop(0, NEWTON_STEPS, newton, ankle0)
 
 
-def nominal(chain: kinematics.Chain, p: BipedParams = BipedParams()):
-    """(n,) [rad] balanced single-leg stance, COM above the stance ankle, torso upright."""
-    table = jnp.asarray(np.array([j.nominal for j in p.joints]), chain.mass.dtype)
-
+def _upright(table):
+    """Ankle (roll, pitch) (2,) [rad] -> posture: the stance hip cancels the leg's tilt (torso upright)."""
     def q_of(a):
         q = table.at[ROLL].set(a[0]).at[PITCH].set(a[1])
         return q.at[HIP_ADD].set(-a[0]).at[HIP_FLEX].set(-(a[1] + table[KNEE]))
 
-    return q_of(_solve_ankle(chain, q_of, jnp.zeros(2, table.dtype), jnp.zeros(2, table.dtype)))
+    return q_of
 
 
-def displaced(chain: kinematics.Chain, q_nominal, dx, dy):
-    """(n,) [rad] the nominal posture leaned about the stance ankle: COM xy at (dx, dy) [m]."""
+def nominal(chain: kinematics.Chain, p: BipedParams = BipedParams()):
+    """(n,) [rad] balanced single-leg stance, COM above the stance ankle, torso upright."""
+    table = jnp.asarray(np.array([j.nominal for j in p.joints]), chain.mass.dtype)
+    zero = jnp.zeros(2, table.dtype)
+    return _upright(table)(_solve_ankle(chain, _upright(table), zero, zero))
+
+
+def displaced(chain: kinematics.Chain, q_nominal, dx, dy, upright=False):
+    """(n,) [rad] the nominal posture leaned about the stance ankle: COM xy at (dx, dy) [m]; `upright`
+    (a bool, may be traced) keeps the torso and swing leg at their nominal orientation."""
     base = q_nominal[jnp.array([ROLL, PITCH])]
-    q_of = lambda a: q_nominal.at[ROLL].set(a[0]).at[PITCH].set(a[1])  # noqa: E731
-    return q_of(_solve_ankle(chain, q_of, jnp.stack([dx, dy]), base))
+    target = jnp.stack([dx, dy])
+    rigid = lambda a: q_nominal.at[ROLL].set(a[0]).at[PITCH].set(a[1])  # noqa: E731
+    q_rigid = rigid(_solve_ankle(chain, rigid, target, base))
+    q_upright = _upright(q_nominal)(_solve_ankle(chain, _upright(q_nominal), target, base))
+    return jnp.where(upright, q_upright, q_rigid)
 
 
 def setpoint(chain: kinematics.Chain, q_nominal):

@@ -69,9 +69,14 @@ def paper_case(name: str) -> tuple[float, float]:
 PARAMETERS = {p.name: p for p in cell.PARAMETERS}
 
 
-def checked(name: str, value, where: str) -> float:
-    """`value` as a float if it is a number within the bounds of parameter `name`, else InputError."""
+def checked(name: str, value, where: str) -> float | int:
+    """`value` as a float if it is a number within the bounds of parameter `name` (for a parameter with
+    choices: the index of the named choice), else InputError."""
     p = PARAMETERS[name]
+    if p.choices:
+        if value not in p.choices:
+            raise InputError(f"{where}: {name} must be one of {', '.join(map(repr, p.choices))}")
+        return p.choices.index(value)
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not p.low <= value <= p.high:
         raise InputError(f"{where}: {name} must be a number in [{p.low}, {p.high}] {p.unit}".rstrip())
     return float(value)
@@ -130,7 +135,7 @@ def simulate(case: Case) -> list[tuple[dict, dict]]:
 
     from slidebal.sim.rollout_jax import rollout
 
-    batch = {k: np.array([c[k] for c in cells], np.int32 if k == "controller" else np.float32) for k in cells[0]}
+    batch = {k: np.array([c[k] for c in cells], np.int32 if k in cell.CHOICES else np.float32) for k in cells[0]}
     metrics, trace = jax.device_get(rollout(batch, case.settings, keep_trace=True))
     return [({k: np.asarray(metrics[k])[i].item() for k in METRICS},
              {f: np.asarray(v)[i] for f, v in trace._asdict().items()}) for i in range(len(cells))]

@@ -140,7 +140,7 @@ def check_episode(duration: float) -> Check:
     settings = Settings(duration=duration, trace_every=5)
     cell_ = _cell(**EPISODE_CELL)
     cpu_metrics, cpu_trace = episode_cpu(cell_, settings, keep_trace=True)
-    batch = {k: np.asarray([v], np.int32 if k == "controller" else np.float32) for k, v in cell_.items()}
+    batch = {k: np.asarray([v], np.int32 if k in cell.CHOICES else np.float32) for k, v in cell_.items()}
     jax_metrics, jax_trace = jax.device_get(rollout(batch, settings, keep_trace=True))
     steps = lambda t: np.round(np.asarray(t) / settings.sim_dt).astype(int)  # noqa: E731  sample times as steps
     common, i_cpu, i_jax = np.intersect1d(steps(cpu_trace.t), steps(jax_trace.t[0]), return_indices=True)

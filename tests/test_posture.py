@@ -100,6 +100,22 @@ def test_displaced_moves_the_com_by_ankle_angles_only(chain, q_nom, displaced_fn
     np.testing.assert_allclose(d.subtree_com[0][:2], [dx, dy], atol=1e-9)
 
 
+@pytest.mark.parametrize("dx, dy", DISPLACEMENTS[1:])
+def test_upright_lean_keeps_torso_and_swing_leg(chain, q_nom, dx, dy):
+    """The upright lean tilts the stance leg only: COM at (dx, dy), torso and swing leg orientations
+    unchanged, and (traced flag) the same function gives the rigid lean for False."""
+    lean = jax.jit(posture.displaced)
+    q = np.asarray(lean(chain, jnp.asarray(q_nom), jnp.float64(dx), jnp.float64(dy), True))
+    np.testing.assert_allclose(com(chain, q)[:2], [dx, dy], atol=1e-9)
+    k0, k1 = kin(chain, q_nom), kin(chain, q)
+    for link in range(outputs.TORSO, 7):  # torso and the swing leg's links
+        np.testing.assert_allclose(np.asarray(k1.rot[link]), np.asarray(k0.rot[link]), atol=1e-12)
+    assert np.abs(q[ANKLE] - q_nom[ANKLE]).max() > 1e-3
+    rigid = np.asarray(lean(chain, jnp.asarray(q_nom), jnp.float64(dx), jnp.float64(dy), False))
+    np.testing.assert_array_equal(rigid, np.asarray(lean(chain, jnp.asarray(q_nom), jnp.float64(dx), jnp.float64(dy))))
+    assert np.abs(rigid - q).max() > 1e-3
+
+
 def test_displaced_monotone_in_the_ankle(chain, q_nom, displaced_fn):
     """Forward displacement pitches the stance ankle forward (positive pitch about y moves the COM to +x)."""
     fwd = np.asarray(displaced_fn(chain, jnp.asarray(q_nom), jnp.float64(0.1), jnp.float64(0.0)))

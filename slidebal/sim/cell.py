@@ -19,11 +19,13 @@ from slidebal.params import BipedParams
 from slidebal.simulator import Parameter
 
 CONTROLLERS = ("sliding", "static")
+LEANS = ("rigid", "upright")  # how the initial posture is displaced (posture.displaced)
 
 PARAMETERS = (
     Parameter("dx", 0.0, "m", "initial forward COM displacement from the setpoint", -0.5, 0.5),
     Parameter("dy", 0.0, "m", "initial lateral COM displacement (+ toward the stance side)", -0.5, 0.5),
     Parameter("controller", 0, "", "balance controller", choices=CONTROLLERS),
+    Parameter("lean", 0, "", "initial posture: whole body tilted about the ankle, or torso kept upright", choices=LEANS),
     Parameter("mass_error", 1.0, "", "controller model link masses / true masses", 0.2, 5.0),
     Parameter("inertia_error", 1.0, "", "controller model link inertias / true inertias", 0.2, 5.0),
     Parameter("sliding", 1.0, "", "sliding term on (1) or off (0)", 0.0, 1.0),
@@ -37,7 +39,9 @@ PARAMETERS = (
     Parameter("static_com_kd_ratio", 0.3, "s", "static controller COM damping / stiffness", 0.0, 10.0),
     Parameter("slack_weight_com", 1e4, "", "QP cost of the COM x/y acceleration slacks", 0.0, 1e8),
     Parameter("torque_weight", 1e-4, "", "QP cost of joint torques", 0.0, 1e3),
+    Parameter("polygon_margin", 0.01, "m", "the sliding controller's QP keeps the FRI this far inside the foot", 0.0, 0.04),
 )
+CHOICES = {p.name for p in PARAMETERS if p.choices}  # integer-coded parameters (index into the choices)
 
 # Gains of the other outputs (body z, roll, pitch, yaw, swing foot x, y, z, roll, pitch, yaw).
 OTHER_KP = np.array([100.0, 30.0, 30.0, 30.0, 60.0, 60.0, 60.0, 30.0, 30.0, 30.0])  # [1/s^2]
@@ -49,7 +53,6 @@ STATIC_OTHER_KD = 0.1 * STATIC_OTHER_KP
 # FRI, and a correction that bypasses the QP there pushed the centre of pressure out of the foot
 # (with 10-20 % mass error the lateral case fell with the term on and recovered with it off).
 SLIDING_JOINTS = np.r_[0.0, 0.0, np.ones(10)]
-POLYGON_MARGIN = 0.01  # [m] the QP keeps the FRI this far inside the foot
 JOINT_HORIZON = 0.1  # [s] look-ahead of the joint-limit bounds
 FZ_MIN = 50.0  # [N]
 
@@ -71,11 +74,11 @@ def sliding_gains(cells: Mapping, p: BipedParams, dtype, joint_inertia) -> Slidi
     B = c["dx"].shape
     n = len(p.joints)
     full = lambda x: jnp.broadcast_to(jnp.asarray(x, dtype), B + np.shape(x))  # noqa: E731
-    polygon = np.array(p.support_polygon()) + POLYGON_MARGIN * np.array([1, -1, 1, -1])
+    polygon = jnp.asarray(p.support_polygon(), dtype) + c["polygon_margin"][..., None] * jnp.asarray([1, -1, 1, -1], dtype)  # (B, 4) [m]
     limits = Limits(
         torque=full(np.array([j.torque for j in p.joints])),
         q_min=full(np.array([j.range[0] for j in p.joints])), q_max=full(np.array([j.range[1] for j in p.joints])),
-        polygon=full(polygon), horizon=full(JOINT_HORIZON), fz_min=full(FZ_MIN), friction=full(0.0),
+        polygon=polygon, horizon=full(JOINT_HORIZON), fz_min=full(FZ_MIN), friction=full(0.0),
     )
     weights = Weights(slack=_rows(c["slack_weight_com"], OTHER_SLACK_WEIGHT),
                       torque=jnp.broadcast_to(c["torque_weight"][..., None], B + (n,)),

@@ -54,8 +54,8 @@ def context(cells, p: BipedParams, base: kinematics.Chain, dtype) -> Context:
     q_nom = posture.nominal(base, p)  # true model: the setpoint is a property of the plant
     y_set = posture.setpoint(base, q_nom)
     B = np.shape(cells["dx"])
-    q0 = jax.vmap(lambda dx, dy: posture.displaced(base, q_nom, dx, dy))(
-        jnp.asarray(cells["dx"], dtype), jnp.asarray(cells["dy"], dtype))
+    q0 = jax.vmap(lambda dx, dy, lean: posture.displaced(base, q_nom, dx, dy, lean == cell.LEANS.index("upright")))(
+        jnp.asarray(cells["dx"], dtype), jnp.asarray(cells["dy"], dtype), jnp.asarray(cells["lean"]))
     bcast = lambda x: jnp.broadcast_to(x, B + jnp.shape(x))  # noqa: E731
     chains = jax.vmap(lambda me, ie: kinematics.scale_inertia(jax.tree.map(jnp.asarray, base), me, ie))(
         jnp.asarray(cells["mass_error"], dtype), jnp.asarray(cells["inertia_error"], dtype))
