@@ -77,6 +77,16 @@ def test_qp_solution_keeps_fri_inside_the_shrunk_polygon(steps):
             assert np.all(np.abs(tau) <= np.asarray(ctx.sliding.limits.torque) + 1e-6)
 
 
+def test_polygon_margin_is_per_cell():
+    """Each cell's polygon_margin shrinks its QP polygon on all four sides (m)."""
+    c = cell.defaults(3)
+    c["polygon_margin"][:] = [0.0, 0.01, 0.03]
+    g = cell.sliding_gains(c, BipedParams(), np.float64, np.ones(12))
+    x0, x1, y0, y1 = BipedParams().support_polygon()
+    want = np.array([[x0 + m, x1 - m, y0 + m, y1 - m] for m in c["polygon_margin"]])
+    np.testing.assert_allclose(np.asarray(g.limits.polygon), want, atol=1e-7)
+
+
 def test_static_controller_ankle_clip_matches_the_static_cop():
     """The clip bounds put the static CoP, (-tau_pitch, tau_roll) / (M g), on the polygon edges."""
     p = BipedParams()
