@@ -21,10 +21,68 @@ N_FREE_Q, N_FREE_V = 7, 6  # free joint of the stance foot: qpos (pos 3, quat 4)
 SOLE_SINK = 0.00244
 
 
-def initial_qpos(q0, p: BipedParams = BipedParams()):
-    """(19,) plant qpos: stance foot flat at the origin, joints at q0 (12,)."""
-    root = jnp.array([0.0, 0.0, p.ankle_z - SOLE_SINK, 1.0, 0.0, 0.0, 0.0], q0.dtype)
-    return jnp.concatenate([root, q0])
+PRESSURE_INSET = 0.004  # [m] the initial centre of pressure stays this far inside the sole's corners
+TILT_NEWTON_STEPS = 4
+
+
+def _axis_quat(axis: int, angle):
+    """(4,) unit quaternion (w, x, y, z) of a rotation by angle [rad] about world axis 0, 1 or 2."""
+    return jnp.zeros(4, jnp.result_type(angle)).at[0].set(jnp.cos(0.5 * angle)).at[1 + axis].set(jnp.sin(0.5 * angle))
+
+
+def _quat_mul(a, b):
+    w1, v1, w2, v2 = a[0], a[1:], b[0], b[1:]
+    return jnp.concatenate([(w1 * w2 - v1 @ v2)[None], w1 * v2 + w2 * v1 + jnp.cross(v1, v2)])
+
+
+def _tilted_root(q0, tilt, z, p: BipedParams):
+    """(root qpos (7,), ankle (roll, pitch) (2,) [rad]) of a stance foot tilted by tilt = (d_roll,
+    d_pitch) [rad] at ankle height z [m], with the ankle angles that keep the shank's world
+    orientation Rx(roll0) Ry(pitch0): R_foot = Rx(roll0) Ry(d_pitch) Rx(d_roll - roll0)."""
+    roll0, pitch0 = q0[0], q0[1]
+    quat = _quat_mul(_quat_mul(_axis_quat(0, roll0), _axis_quat(1, tilt[1])), _axis_quat(0, tilt[0] - roll0))
+    root = jnp.concatenate([jnp.zeros(2, q0.dtype), jnp.reshape(z, (1,)), quat])
+    return root, jnp.stack([roll0 - tilt[0], pitch0 - tilt[1]])
+
+
+def _corner_sinks(root, p: BipedParams):
+    """(corner xy (4, 2) [m], sink (4,) [m]) of the stance sole's contact spheres below the floor."""
+    r = p.contact_radius
+    local = jnp.array([[x, y * p.foot_half_width, -p.ankle_z + r] for x, y in
+                       [(p.toe, 1), (p.toe, -1), (-p.heel, 1), (-p.heel, -1)]], root.dtype)
+    centres = root[:3] + local @ _quat_to_mat(root[3:7]).T
+    return centres[:, :2], r - centres[:, 2]
+
+
+def initial_qpos(q0, p: BipedParams = BipedParams(), cop=None):
+    """(19,) plant qpos: stance ankle above the origin, joints at q0 (12,), at rest on the floor.
+
+    cop None: the foot flat, every corner sphere sunk by SOLE_SINK (uniform pressure, centred on the
+    sole). cop (2,) [m]: where the floor's push should start centred (e.g. the COM's ground
+    projection, clipped PRESSURE_INSET inside the corners): the foot is tilted by a fraction of a
+    degree so that the corner sinks (mean SOLE_SINK) put the centre of a sink-proportional pressure
+    there, and the stance ankle angles take the tilt back so every link above the foot sits where
+    q0 puts it (as the controller reads the ankle in world axes, `controller_joints`, it sees q0).
+    Without it, a body leaning towards an edge starts on a centred pressure that must travel to
+    the edge first, rocking the light foot.
+    """
+    z_flat = jnp.asarray(p.ankle_z - SOLE_SINK, q0.dtype)
+    if cop is None:
+        root = jnp.concatenate([jnp.array([0.0, 0.0], q0.dtype), z_flat[None], jnp.array([1.0, 0.0, 0.0, 0.0], q0.dtype)])
+        return jnp.concatenate([root, q0])
+    x0, x1, y0, y1 = p.support_polygon()
+    target = jnp.clip(jnp.asarray(cop, q0.dtype), jnp.array([x0, y0]) + PRESSURE_INSET, jnp.array([x1, y1]) - PRESSURE_INSET)
+
+    def residual(u):  # u = (d_roll, d_pitch, z)
+        xy, sink = _corner_sinks(_tilted_root(q0, u[:2], u[2], p)[0], p)
+        return jnp.concatenate([sink @ xy / jnp.sum(sink) - target, jnp.mean(sink)[None] - SOLE_SINK])
+
+    def newton(_, u):
+        return u - jnp.linalg.solve(jax.jacfwd(residual)(u), residual(u))
+
+    u = jax.lax.fori_loop(0, TILT_NEWTON_STEPS, newton, jnp.concatenate([jnp.zeros(2, q0.dtype), z_flat[None]]))
+    root, ankle = _tilted_root(q0, u[:2], u[2], p)
+    return jnp.concatenate([root, q0.at[0].set(ankle[0]).at[1].set(ankle[1])])
 
 
 def put_model(p: BipedParams = BipedParams()) -> mjx.Model:

@@ -36,6 +36,19 @@ def steps():
     return out
 
 
+@pytest.fixture(scope="module")
+def rest():
+    """(ctx, problem, qp) of the sliding controller at the nominal posture, at rest (float64)."""
+    p = BipedParams()
+    with jax.enable_x64(True):
+        context, prepare, _, _, _ = rollout_cpu._jitted(p)
+        cm = model.controller_model(p)
+        ctx = jax.tree.map(lambda x: x[0], context(cell.defaults(1)))
+        q = np.asarray(ctx.q0)
+        kin, dyn = capi.evaluate(cm, mujoco.MjData(cm), q, np.zeros(12))
+        return (ctx, *prepare(ctx, kin, dyn, q))
+
+
 def _np(qp):
     return [None if a is None else np.asarray(a) for a in qp]
 
@@ -111,9 +124,9 @@ def test_static_controller_ankle_clip_matches_the_static_cop():
         assert cop[1] == pytest.approx(min(poly[3], limit[0] / weight))
 
 
-def test_sliding_term_is_zero_on_the_nominal_trajectory_and_opposes_errors(steps):
+def test_sliding_term_is_zero_on_the_nominal_trajectory_and_opposes_errors(rest):
     with jax.enable_x64(True):
-        ctx, pr, qp = steps[1]
+        ctx, pr, qp = rest  # no constraint active: the correction passes unscaled
         x = solve_reference(*_np(qp)).x
         q = np.asarray(ctx.q0)
         state = episode.sliding.initial_state(q)
@@ -123,3 +136,22 @@ def test_sliding_term_is_zero_on_the_nominal_trajectory_and_opposes_errors(steps
         ahead, _ = episode.sliding.finish(pr, x, state, q + 0.01, np.zeros(12), ctx.sliding, 0.002)
         assert np.all(np.asarray(ahead.tau_plant - on_track.tau_plant) <= 1e-12)
         assert np.any(np.asarray(ahead.tau_plant - on_track.tau_plant) < -1e-6)
+
+
+@pytest.mark.parametrize("error", [0.05, 0.3])
+def test_sliding_correction_keeps_the_qp_constraints(steps, error):
+    """With large tracking errors the correction is scaled back so the plant's torques still keep
+    the model's FRI in the polygon and the torques within their limits."""
+    with jax.enable_x64(True):
+        for ctx, pr, qp in steps:
+            x = solve_reference(*_np(qp)).x
+            q = np.asarray(ctx.q0)
+            state = episode.sliding.initial_state(q)
+            sign = np.where(np.arange(12) % 2 == 0, 1.0, -1.0)
+            cmd, _ = episode.sliding.finish(pr, x, state, q + error * sign, -10 * error * sign, ctx.sliding, 0.002)
+            tau = np.asarray(cmd.tau_plant)
+            assert np.all(np.abs(tau) <= np.asarray(ctx.sliding.limits.torque) + 1e-6)
+            qddot = np.linalg.solve(np.asarray(pr.dyn.H), tau - np.asarray(pr.dyn.bias))
+            point, fz = fri.point(fri.affine(pr.kin, ctx.chain.mass, pr.dyn.inertia), qddot)
+            x0, x1, y0, y1 = np.asarray(ctx.sliding.limits.polygon)
+            assert x0 - 1e-6 <= point[0] <= x1 + 1e-6 and y0 - 1e-6 <= point[1] <= y1 + 1e-6

@@ -180,3 +180,30 @@ def test_plant_contact_cop_at_the_start_of_an_episode(cmodel, chain, fri_fn, q_n
     assert 0.8 < force[2] / float(fz) < 1.2
     assert fri.margin(jnp.asarray(cop), POLYGON) > 0
     assert gap < (2e-3 if (dx, dy) == (0.0, 0.0) else 3e-2)
+
+
+@pytest.mark.parametrize("dx, dy", [(0.2, 0.06), (0.0, 0.07), (0.05, -0.01)])
+def test_tilted_start_centres_the_sole_pressure(chain, q_nom, dx, dy):
+    """plant.initial_qpos with a target CoP: the corner sinks (mean SOLE_SINK) centre on the target
+    (clipped inside the corners), the controller still reads q0, and the links above the ankle
+    keep their world orientation."""
+    q = posture.displaced(chain, jnp.asarray(q_nom), jnp.float64(dx), jnp.float64(dy))
+    qpos = plant.initial_qpos(q, P, jnp.array([dx, dy]))
+    xy, sink = plant._corner_sinks(qpos[:7], P)
+    x0, x1, y0, y1 = P.support_polygon()
+    inset = plant.PRESSURE_INSET
+    want = np.clip([dx, dy], [x0 + inset, y0 + inset], [x1 - inset, y1 - inset])
+    np.testing.assert_allclose(np.asarray(sink @ xy / jnp.sum(sink)), want, atol=1e-9)
+    np.testing.assert_allclose(float(jnp.mean(sink)), plant.SOLE_SINK, atol=1e-12)
+    assert float(jnp.min(sink)) >= 0.0
+    q_seen, _ = plant.controller_joints(qpos, jnp.zeros(18))
+    np.testing.assert_allclose(np.asarray(q_seen), np.asarray(q), atol=1e-12)
+    m = model.plant_model()
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(qpos)
+    mujoco.mj_kinematics(m, d)
+    flat = mujoco.MjData(m)
+    flat.qpos[:] = np.asarray(plant.initial_qpos(q, P))
+    mujoco.mj_kinematics(m, flat)
+    torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "torso")
+    np.testing.assert_allclose(d.xmat[torso], flat.xmat[torso], atol=1e-12)

@@ -99,13 +99,10 @@ def _horizontal_force(pr: Problem):
     return rows, const
 
 
-def condensed(pr: Problem, lim: Limits, w: Weights) -> QP:
-    """The QP over qddot alone: n variables, 2n + 9 rows, n two-sided bounds."""
-    n = pr.q.shape[0]
-    Psi, H = pr.out.Psi, pr.dyn.H
-    r = pr.yddot_des - pr.out.Psi_const  # slack = r - Psi qddot
-    P = Psi.T @ (w.slack[:, None] * Psi) + H.T @ (w.torque[:, None] * H) + w.regularization * jnp.eye(n, dtype=H.dtype)
-    q = -Psi.T @ (w.slack * r) + H.T @ (w.torque * pr.dyn.bias)
+def inequalities(pr: Problem, lim: Limits):
+    """The constraints on qddot (n,): G qddot <= h (torque limits, FRI in the polygon, F_z, friction;
+    2n + 9 rows) and lb <= qddot <= ub (joint-angle limits)."""
+    H = pr.dyn.H
     aff = fri.affine(pr.kin, pr.mass, pr.dyn.inertia)
     fri_rows, fri_rhs = _fri_rows(aff.rows, aff.const, lim)
     f_rows, f_const = _horizontal_force(pr)
@@ -113,7 +110,28 @@ def condensed(pr: Problem, lim: Limits, w: Weights) -> QP:
     G = jnp.concatenate([H, -H, fri_rows, fr_rows])
     h = jnp.concatenate([lim.torque - pr.dyn.bias, lim.torque + pr.dyn.bias, fri_rhs, fr_rhs])
     lb, ub = _joint_bounds(pr, lim)
+    return G, h, lb, ub
+
+
+def condensed(pr: Problem, lim: Limits, w: Weights) -> QP:
+    """The QP over qddot alone: n variables, 2n + 9 rows, n two-sided bounds."""
+    n = pr.q.shape[0]
+    Psi, H = pr.out.Psi, pr.dyn.H
+    r = pr.yddot_des - pr.out.Psi_const  # slack = r - Psi qddot
+    P = Psi.T @ (w.slack[:, None] * Psi) + H.T @ (w.torque[:, None] * H) + w.regularization * jnp.eye(n, dtype=H.dtype)
+    q = -Psi.T @ (w.slack * r) + H.T @ (w.torque * pr.dyn.bias)
+    G, h, lb, ub = inequalities(pr, lim)
     return QP(P=0.5 * (P + P.T), q=q, G=G, h=h, lb=lb, ub=ub)
+
+
+def feasible_fraction(G, h, lb, ub, x, dx):
+    """() the largest alpha in [0, 1] with x + alpha dx inside G v <= h, lb <= v <= ub, given x
+    inside (where x is outside a row already, no step along dx that worsens it)."""
+    def ratio(room, rate):  # per row: how far along dx before the row binds
+        return jnp.where(rate > 0, jnp.maximum(room, 0.0) / jnp.where(rate > 0, rate, 1.0), jnp.inf)
+
+    alphas = jnp.concatenate([ratio(h - G @ x, G @ dx), ratio(ub - x, dx), ratio(x - lb, -dx)])
+    return jnp.clip(jnp.min(alphas), 0.0, 1.0)
 
 
 class FullLayout(NamedTuple):

@@ -3,13 +3,15 @@
     yddot_des = Kp (y_set - y) + Kd (ydot_set - ydot)            PD law in the linearized outputs
     qddot     = argmin of the QP (eq. 15-16)                       optimal control with constraints
     tau       = H qddot + C qdot + g                               inverse dynamics (eq. 1)
-    tau_plant = tau - D qtilde_dot - k sat(s / phi)                sliding term (eq. 17-18)
+    tau_plant = tau + alpha (- D qtilde_dot - k sat(s / phi))      sliding term (eq. 17-18)
     s         = qtilde_dot + lambda qtilde,  qtilde = q - q_nom    (eq. 19-20)
 
 q_nom integrates qddot_des. The paper writes one symbol, lambda, for both the damping of
 qtilde_dot in eq. 18 [N m s/rad] and the sliding-surface slope of eq. 20 [1/s]; they have different
 units, so here they are two parameters, `damping` and `slope`. phi -> 0 is the paper's sgn(s); a
-boundary layer phi > 0 avoids chattering.
+boundary layer phi > 0 avoids chattering. alpha in [0, 1] scales the correction back where it would
+break the QP's constraints (the FRI in the polygon, torque and joint limits): the paper applies
+it raw, which here rolled the stance foot within 0.1 s in the forward and combined cases.
 
 The step is split around the QP solve (`prepare` -> solve -> `finish`) so the jax backend can use
 the batched JAX solver and the cpu backend Clarabel, with the same arithmetic around them.
@@ -76,6 +78,11 @@ def finish(pr: Problem, qddot, state: SlidingState, q, qdot, g: SlidingGains, dt
     s = qdot_err + g.slope * q_err
     sat = jnp.clip(s / jnp.maximum(g.phi, 1e-9), -1.0, 1.0)
     tau_fb = g.on * (-g.damping * qdot_err - g.k * sat)
+    # The correction adds H^-1 tau_fb to the model's accelerations; scale it back (alpha <= 1) where
+    # it would push the model's FRI out of the polygon or a torque past its limit, so the QP's
+    # constraints hold for what the plant gets. (Applied raw, it rolled the foot within 0.1 s.)
+    tau_fb = tau_fb * qp_problem.feasible_fraction(*qp_problem.inequalities(pr, g.limits), qddot,
+                                                  jnp.linalg.solve(pr.dyn.H, tau_fb))
     qdot_nom = state.qdot_nom + dt * qddot
     next_state = SlidingState(q_nom=state.q_nom + dt * qdot_nom, qdot_nom=qdot_nom)
     ycont = pr.out.Psi @ qddot + pr.out.Psi_const

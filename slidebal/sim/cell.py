@@ -38,6 +38,8 @@ PARAMETERS = (
     Parameter("static_com_kp", 1000.0, "N/m", "static controller COM x/y stiffness", 0.0, 1e5),
     Parameter("static_com_kd_ratio", 0.3, "s", "static controller COM damping / stiffness", 0.0, 10.0),
     Parameter("slack_weight_com", 1e4, "", "QP cost of the COM x/y acceleration slacks", 0.0, 1e8),
+    Parameter("slack_weight_height", 100.0, "", "QP cost of the body height acceleration slack", 0.0, 1e8),
+    Parameter("slack_weight_body", 10.0, "", "QP cost of the body roll/pitch/yaw acceleration slacks", 0.0, 1e8),
     Parameter("torque_weight", 1e-4, "", "QP cost of joint torques", 0.0, 1e3),
     Parameter("polygon_margin", 0.01, "m", "the sliding controller's QP keeps the FRI this far inside the foot", 0.0, 0.04),
 )
@@ -46,7 +48,7 @@ CHOICES = {p.name for p in PARAMETERS if p.choices}  # integer-coded parameters 
 # Gains of the other outputs (body z, roll, pitch, yaw, swing foot x, y, z, roll, pitch, yaw).
 OTHER_KP = np.array([100.0, 30.0, 30.0, 30.0, 60.0, 60.0, 60.0, 30.0, 30.0, 30.0])  # [1/s^2]
 OTHER_KD = 2.0 * np.sqrt(OTHER_KP)  # critically damped [1/s]
-OTHER_SLACK_WEIGHT = np.array([100.0, 10.0, 10.0, 10.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0])
+SWING_SLACK_WEIGHT = 1.0  # QP cost of the six swing-foot slacks (the least important outputs)
 STATIC_OTHER_KP = np.array([3000.0, 600.0, 600.0, 300.0, 300.0, 300.0, 300.0, 2.0, 2.0, 2.0])  # [N/m | N m/rad]
 STATIC_OTHER_KD = 0.1 * STATIC_OTHER_KP
 # The sliding term (eq. 18) acts on every joint but the stance ankle's two: their torques place the
@@ -80,7 +82,9 @@ def sliding_gains(cells: Mapping, p: BipedParams, dtype, joint_inertia) -> Slidi
         q_min=full(np.array([j.range[0] for j in p.joints])), q_max=full(np.array([j.range[1] for j in p.joints])),
         polygon=polygon, horizon=full(JOINT_HORIZON), fz_min=full(FZ_MIN), friction=full(0.0),
     )
-    weights = Weights(slack=_rows(c["slack_weight_com"], OTHER_SLACK_WEIGHT),
+    slack = jnp.concatenate([jnp.stack([c["slack_weight_com"]] * 2 + [c["slack_weight_height"]] + [c["slack_weight_body"]] * 3, -1),
+                             jnp.full(B + (6,), SWING_SLACK_WEIGHT, dtype)], -1)  # (B, 12) in output order
+    weights = Weights(slack=slack,
                       torque=jnp.broadcast_to(c["torque_weight"][..., None], B + (n,)),
                       regularization=full(1e-6))
     per_joint = lambda x: x[..., None] * jnp.asarray(joint_inertia * SLIDING_JOINTS, dtype)  # noqa: E731

@@ -41,6 +41,7 @@ class Context(NamedTuple):
     chain: kinematics.Chain  # controller model (with its mass/inertia error)
     y_set: jax.Array  # (12,) output setpoint
     q0: jax.Array  # (n,) initial joint angles
+    cop0: jax.Array  # (2,) [m] where the floor's initial push is centred: the COM's ground projection
     sliding: sliding.SlidingGains
     static: static_jacobian.StaticGains
     use_static: jax.Array  # () bool
@@ -63,6 +64,7 @@ def context(cells, p: BipedParams, base: kinematics.Chain, dtype) -> Context:
     joint_inertia = jnp.diag(dynamics.dynamics(kin0, base.mass, base.inertia).H)
     return Context(
         chain=chains, y_set=bcast(y_set), q0=q0,
+        cop0=jnp.stack([jnp.asarray(cells["dx"], dtype), jnp.asarray(cells["dy"], dtype)], -1),
         sliding=cell.sliding_gains(cells, p, dtype, joint_inertia), static=cell.static_gains(cells, dtype),
         use_static=jnp.asarray(cells["controller"]) == cell.CONTROLLERS.index("static"),
         polygon=bcast(jnp.asarray(p.support_polygon(), dtype)), pelvis_z0=bcast(kin0.pelvis[2]),

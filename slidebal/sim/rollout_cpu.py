@@ -55,7 +55,7 @@ def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), 
         d = mujoco.MjData(m)
         cm = model.scaled_controller_model(p, float(cell["mass_error"]), float(cell["inertia_error"]))
         cd = mujoco.MjData(cm)
-        d.qpos[:] = np.asarray(plant.initial_qpos(ctx.q0, p))
+        d.qpos[:] = np.asarray(plant.initial_qpos(ctx.q0, p, ctx.cop0))
         mujoco.mj_forward(m, d)
         ids = observe.Ids.of(m)
         state = episode.sliding.initial_state(ctx.q0)

@@ -44,10 +44,11 @@ class Trace(NamedTuple):
     tau: jax.Array  # (12,)
 
 
-def initial_data(mx: mjx.Model, m: mujoco.MjModel, q0, p: BipedParams):
-    """MJX data of one instance at joint angles q0 (n,), stance foot flat at the origin, at rest."""
+def initial_data(mx: mjx.Model, m: mujoco.MjModel, q0, cop0, p: BipedParams):
+    """MJX data of one instance at joint angles q0 (n,), stance foot on the floor at the origin with
+    its pressure centred at cop0 (2,) [m] (plant.initial_qpos), at rest."""
     d = mjx.make_data(m)
-    d = d.replace(qpos=plant.initial_qpos(q0, p).astype(d.qpos.dtype))
+    d = d.replace(qpos=plant.initial_qpos(q0, p, cop0).astype(d.qpos.dtype))
     return mjx.kinematics(mx, d)
 
 
@@ -78,7 +79,7 @@ def _program(settings: Settings, p: BipedParams, keep_trace: bool):
     n_trace = n_control // per_trace
 
     def one(ctx):
-        d0 = initial_data(mx, m, ctx.q0, p)
+        d0 = initial_data(mx, m, ctx.q0, ctx.cop0, p)
         obs0 = observe.observation(d0, ids)
         carry = Carry(d0, episode.sliding.initial_state(ctx.q0), episode.start_tally(ctx, obs0.com.astype(dtype)))
 
