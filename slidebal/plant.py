@@ -21,7 +21,10 @@ N_FREE_Q, N_FREE_V = 7, 6  # free joint of the stance foot: qpos (pos 3, quat 4)
 SOLE_SINK = 0.00244
 
 
-PRESSURE_INSET = 0.004  # [m] the initial centre of pressure stays this far inside the sole's corners
+# A planar sink profile over four corners can centre its pressure only inside the diamond
+# |u| + |v| <= 1 (u, v: offsets from the sole's centre in half-lengths, half-widths) with every
+# corner touching; the initial target is pulled into this fraction of it.
+PRESSURE_REACH = 0.9
 TILT_NEWTON_STEPS = 4
 
 
@@ -54,12 +57,21 @@ def _corner_sinks(root, p: BipedParams):
     return centres[:, :2], r - centres[:, 2]
 
 
+def reachable_cop(cop, p: BipedParams = BipedParams()):
+    """(2,) [m] cop pulled into PRESSURE_REACH of the diamond a four-corner planar sink can centre."""
+    x0, x1, y0, y1 = p.support_polygon()
+    centre, half = jnp.array([x0 + x1, y0 + y1]) / 2, jnp.array([x1 - x0, y1 - y0]) / 2
+    uv = (cop - centre) / half
+    scale = jnp.minimum(1.0, PRESSURE_REACH / jnp.maximum(jnp.sum(jnp.abs(uv)), 1e-12))
+    return centre + scale * uv * half
+
+
 def initial_qpos(q0, p: BipedParams = BipedParams(), cop=None):
     """(19,) plant qpos: stance ankle above the origin, joints at q0 (12,), at rest on the floor.
 
     cop None: the foot flat, every corner sphere sunk by SOLE_SINK (uniform pressure, centred on the
     sole). cop (2,) [m]: where the floor's push should start centred (e.g. the COM's ground
-    projection, clipped PRESSURE_INSET inside the corners): the foot is tilted by a fraction of a
+    projection; pulled into PRESSURE_REACH of the reachable diamond): the foot is tilted by a fraction of a
     degree so that the corner sinks (mean SOLE_SINK) put the centre of a sink-proportional pressure
     there, and the stance ankle angles take the tilt back so every link above the foot sits where
     q0 puts it (as the controller reads the ankle in world axes, `controller_joints`, it sees q0).
@@ -70,8 +82,7 @@ def initial_qpos(q0, p: BipedParams = BipedParams(), cop=None):
     if cop is None:
         root = jnp.concatenate([jnp.array([0.0, 0.0], q0.dtype), z_flat[None], jnp.array([1.0, 0.0, 0.0, 0.0], q0.dtype)])
         return jnp.concatenate([root, q0])
-    x0, x1, y0, y1 = p.support_polygon()
-    target = jnp.clip(jnp.asarray(cop, q0.dtype), jnp.array([x0, y0]) + PRESSURE_INSET, jnp.array([x1, y1]) - PRESSURE_INSET)
+    target = reachable_cop(jnp.asarray(cop, q0.dtype), p)
 
     def residual(u):  # u = (d_roll, d_pitch, z)
         xy, sink = _corner_sinks(_tilted_root(q0, u[:2], u[2], p)[0], p)

@@ -184,16 +184,16 @@ def test_plant_contact_cop_at_the_start_of_an_episode(cmodel, chain, fri_fn, q_n
 
 @pytest.mark.parametrize("dx, dy", [(0.2, 0.06), (0.0, 0.07), (0.05, -0.01)])
 def test_tilted_start_centres_the_sole_pressure(chain, q_nom, dx, dy):
-    """plant.initial_qpos with a target CoP: the corner sinks (mean SOLE_SINK) centre on the target
-    (clipped inside the corners), the controller still reads q0, and the links above the ankle
-    keep their world orientation."""
+    """plant.initial_qpos with a target CoP: the corner sinks (mean SOLE_SINK, all touching) centre on
+    the target (pulled into the reachable diamond), the controller still reads q0, and the links
+    above the ankle keep their world orientation."""
     q = posture.displaced(chain, jnp.asarray(q_nom), jnp.float64(dx), jnp.float64(dy))
     qpos = plant.initial_qpos(q, P, jnp.array([dx, dy]))
     xy, sink = plant._corner_sinks(qpos[:7], P)
-    x0, x1, y0, y1 = P.support_polygon()
-    inset = plant.PRESSURE_INSET
-    want = np.clip([dx, dy], [x0 + inset, y0 + inset], [x1 - inset, y1 - inset])
+    want = np.asarray(plant.reachable_cop(jnp.array([dx, dy]), P))
     np.testing.assert_allclose(np.asarray(sink @ xy / jnp.sum(sink)), want, atol=1e-9)
+    if abs(dx - 0.087) / 0.133 + abs(dy) / 0.048 < plant.PRESSURE_REACH:  # inside the diamond: the target itself
+        np.testing.assert_allclose(want, [dx, dy], atol=1e-12)
     np.testing.assert_allclose(float(jnp.mean(sink)), plant.SOLE_SINK, atol=1e-12)
     assert float(jnp.min(sink)) >= 0.0
     q_seen, _ = plant.controller_joints(qpos, jnp.zeros(18))
