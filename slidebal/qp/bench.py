@@ -1,12 +1,14 @@
-"""Throughput benchmark of the batched JAX QP solver against Clarabel, on random QPs of the
+"""Throughput benchmark of the batched JAX QP solvers against Clarabel, on random QPs of the
 condensed controller shape (random_qp.controller_qps: n = 12, 29 rows of G, 24 bounds).
 
-JAX: one jit of vmap(solve_qp) per (batch, dtype), timed after compilation with
+JAX: one jit per (batch, dtype) of the solver chosen, solve_qp (interior point with early exit,
+"ipm") or solve_qp_fixed (fixed iterations, batch-minor, "fixed"), timed after compilation with
 block_until_ready, best of `repeats`. Clarabel: the same problems one at a time through
 solve_reference (NumPy, float64). Records are dicts; `main` prints a table and can write JSON
 lines:
 
     python -m slidebal.qp.bench --batches 1 256 --dtypes float64 --json out.jsonl
+    python -m slidebal.qp.bench --solver fixed --iterations 15 --batches 65536 --dtypes float32
 """
 
 import argparse
@@ -16,19 +18,27 @@ import time
 import jax
 import numpy as np
 
+from slidebal.qp.fixed import solve_qp_fixed
 from slidebal.qp.random_qp import controller_qps
 from slidebal.qp.solver import solve_qp
+
+# solver name -> a function of the batched QP and the solver's options
+SOLVERS = {
+    "ipm": lambda qp, **options: solve_qp(*qp, **options),
+    "fixed": lambda qp, **options: solve_qp_fixed(qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub, **options),
+}
 
 
 def _device_kind() -> str:
     return jax.devices()[0].device_kind
 
 
-def bench_jax(batch: int, dtype: str, repeats: int = 5, seed: int = 0, **options) -> dict:
-    """Solves per second of jit(solve_qp) on `batch` controller QPs of `dtype`."""
+def bench_jax(batch: int, dtype: str, repeats: int = 5, seed: int = 0, solver: str = "ipm", **options) -> dict:
+    """Solves per second of the jitted SOLVERS[solver] on `batch` controller QPs of `dtype`.
+    `iterations` in the record is the mean count of steps taken (for "fixed": until solved)."""
     with jax.enable_x64(dtype == "float64"):
         qp = jax.device_put(controller_qps(np.random.default_rng(seed), batch, dtype))
-        solve = jax.jit(lambda qp: solve_qp(*qp, **options))
+        solve = jax.jit(lambda qp: SOLVERS[solver](qp, **options))
         start = time.perf_counter()
         solution = jax.block_until_ready(solve(qp))
         compile_s = time.perf_counter() - start
@@ -38,7 +48,7 @@ def bench_jax(batch: int, dtype: str, repeats: int = 5, seed: int = 0, **options
             jax.block_until_ready(solve(qp))
             walls.append(time.perf_counter() - start)
         wall_s = min(walls)
-        return dict(part="qp", solver="jax-ipm", device=_device_kind(), batch=batch, dtype=dtype,
+        return dict(part="qp", solver=f"jax-{solver}", options=options, device=_device_kind(), batch=batch, dtype=dtype,
                     rate=batch / wall_s, compile_s=compile_s, wall_s=wall_s,
                     iterations=float(np.mean(solution.iterations)),
                     converged_fraction=float(np.mean(solution.converged)))
@@ -58,10 +68,10 @@ def bench_clarabel(count: int, seed: int = 0) -> dict:
 
 
 def run_bench(batches=(1, 16, 256, 4096, 65536), dtypes=("float32", "float64"), repeats=5,
-              reference_count=200, seed=0, **options) -> list[dict]:
-    """JAX records for every (dtype, batch), then one Clarabel record (skipped if
-    reference_count is 0). `options` go to solve_qp."""
-    records = [bench_jax(batch, dtype, repeats, seed, **options) for dtype in dtypes for batch in batches]
+              reference_count=200, seed=0, solver="ipm", **options) -> list[dict]:
+    """JAX records of `solver` for every (dtype, batch), then one Clarabel record (skipped if
+    reference_count is 0). `options` go to the solver."""
+    records = [bench_jax(batch, dtype, repeats, seed, solver, **options) for dtype in dtypes for batch in batches]
     if reference_count:
         records.append(bench_clarabel(reference_count, seed))
     return records
@@ -92,12 +102,20 @@ def main(argv=None) -> list[dict]:
     parser.add_argument("--dtypes", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--reference-count", type=int, default=200, help="Clarabel solves (0: skip)")
+    parser.add_argument("--solver", choices=sorted(SOLVERS), default="ipm",
+                        help="ipm: solve_qp; fixed: solve_qp_fixed")
     parser.add_argument("--max-iter", type=int, default=None, help="solve_qp's max_iter (default: its own)")
+    parser.add_argument("--iterations", type=int, default=None,
+                        help="solve_qp_fixed's iterations (default: its own)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="append records as JSON lines to this path")
     args = parser.parse_args(argv)
-    options = {} if args.max_iter is None else {"max_iter": args.max_iter}
-    records = run_bench(args.batches, args.dtypes, args.repeats, args.reference_count, args.seed, **options)
+    if (args.iterations if args.solver == "ipm" else args.max_iter) is not None:
+        parser.error("--max-iter applies to --solver ipm, --iterations to --solver fixed")
+    given = {"ipm": {"max_iter": args.max_iter}, "fixed": {"iterations": args.iterations}}[args.solver]
+    options = {name: value for name, value in given.items() if value is not None}
+    records = run_bench(args.batches, args.dtypes, args.repeats, args.reference_count, args.seed, args.solver,
+                        **options)
     print(format_table(records))
     if args.json:
         with open(args.json, "a") as out:
