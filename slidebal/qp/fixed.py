@@ -1,0 +1,306 @@
+"""`solve_qp_fixed`: the interior-point method of ipm.py for batches of inequality- and
+box-constrained QPs, written batch-minor with a fixed iteration count so that XLA fuses it.
+
+Why a second solver. Under jax.vmap, ipm.py's iteration is XLA's batched small linear algebra
+on (B, ...) arrays: a batched 12 x 12 Cholesky, batched triangular solves and 29 x 12 products,
+each its own kernel reading and writing the whole batch, and a while_loop that runs until the
+slowest member converges. Here the batch axis is the LAST axis of every array (P (n, n, B),
+G (m, n, B), x (n, B), ...) and the small dimensions are unrolled at trace time: the Cholesky
+of the reduced matrix and both substitutions are Python loops over (B,) slices, the products
+with G and P are elementwise products summed over a small leading axis. Every traced op is
+then elementwise (or a short reduction) over contiguous batch entries, which XLA fuses into a
+few loop kernels per iteration with coalesced memory access. The loop runs a fixed number of
+iterations with no data-dependent exit, so the batch never waits for stragglers; the status
+is decided once, at the end, by ipm.py's own tests.
+
+Scope: G x <= h and lb <= x <= ub (entries may be infinite: that row is absent), no equality
+rows; P positive semidefinite (the regularization delta of ipm.py keeps the reduced matrix
+definite). The iteration is ipm.py's: the same equilibration, starting point, Mehrotra
+predictor-corrector, regularization, elastic mode and termination tests, so both solvers
+agree to rounding where both converge.
+
+Members that are done stop moving, though the batch computes on: a member stays at its first
+iterate that passes the SOLVED test (in float32, iterating past convergence lets the dual
+residual creep above tol again: of 8192 random controller QPs, 1.4% solved at some iteration
+up to 20 were no longer solved at 20), and at its last finite iterate when a
+step is non-finite (the step from that iterate is the same every time, so it stays there; the
+status is then NUMERICAL_ERROR). `Solution.iterations` counts the steps a member took, as
+solve_qp's does.
+"""
+
+from functools import partial, reduce
+
+import jax
+import jax.numpy as jnp
+
+from slidebal.qp import ipm
+from slidebal.qp.scaling import equilibrate
+from slidebal.qp.solver import _dtype
+from slidebal.qp.types import QP, Solution, Status
+
+# Throughout: B the batch size (last axis), n variables, m rows of G, M = m + 2n stacked rows
+# C x <= d of kkt.py (C = [G; -I; I], d = [h; -lb; ub]). ipm.Problem, ipm.Iterate and
+# ipm.Residuals hold the same fields as in ipm.py, each with a trailing batch axis.
+
+
+def _matvec(P, x):  # (k, n, B), (n, B) -> (k, B)
+    return jnp.sum(P * x[None], axis=1)
+
+
+def _stack_apply(G, x):  # (m, n, B), (n, B) -> (M, B) C x
+    return jnp.concatenate([_matvec(G, x), -x, x])
+
+
+def _stack_transpose(G, v):  # (m, n, B), (M, B) -> (n, B) C^T v
+    m, n = G.shape[:2]
+    return jnp.sum(G * v[:m, None], axis=0) - v[m:m + n] + v[m + n:]
+
+
+def _pad_to_rows(v_G, n):  # (m, B) -> (M, B) zeros on the bound rows
+    return jnp.concatenate([v_G, jnp.zeros((2 * n,) + v_G.shape[1:], v_G.dtype)])
+
+
+def _cholesky(H):
+    """Unrolled Cholesky of H (n, n, B): (L, inverse_diagonal) with L[i][j] (B,) for j < i and
+    inverse_diagonal[j] = 1 / L_jj (B,), all the substitutions need. A non-positive pivot gives
+    NaN, which the caller's finiteness test catches. Here and in _cho_solve, each entry starts
+    from the data and subtracts one product at a time, as LAPACK does: in float32 that is
+    markedly more accurate than subtracting a separately accumulated sum (measured: 0.3% of
+    random controller QPs stall unconverged the other way, 0.01% this way)."""
+    n = H.shape[0]
+    L = [[None] * i for i in range(n)]
+    inverse_diagonal = [None] * n
+    for j in range(n):
+        inverse_diagonal[j] = 1.0 / jnp.sqrt(_subtract_products(H[j, j], L[j], L[j]))
+        for i in range(j + 1, n):
+            L[i][j] = _subtract_products(H[i, j], L[i], L[j]) * inverse_diagonal[j]
+    return L, inverse_diagonal
+
+
+def _subtract_products(a, u, v):  # a - u[0] v[0] - u[1] v[1] - ... over the shorter list
+    for u_k, v_k in zip(u, v):
+        a = a - u_k * v_k
+    return a
+
+
+def _cho_solve(factor, g):
+    """H^-1 g (n, B) from _cholesky's factor of H, by unrolled forward and back substitution."""
+    L, inverse_diagonal = factor
+    n = len(inverse_diagonal)
+    y = []
+    for i in range(n):  # L y = g
+        y.append(_subtract_products(g[i], L[i], y) * inverse_diagonal[i])
+    x = [None] * n
+    for i in reversed(range(n)):  # L^T x = y
+        x[i] = _subtract_products(y[i], [L[k][i] for k in range(i + 1, n)], x[i + 1:]) * inverse_diagonal[i]
+    return jnp.stack(x)
+
+
+def _factor(pr: ipm.Problem, W, delta):
+    """Factor of the reduced matrix H = P + G^T W_G G + diag(W_lb + W_ub + delta) (kkt.py) for
+    row weights W (M, B)."""
+    m, n = pr.G.shape[:2]
+    # one row's (W_i G_i) G_i^T at a time, not a sum over the row axis: XLA:CPU (jax 0.10.2)
+    # miscomputes that fused reduction for batches above about 2000, and with W_i applied last
+    # XLA hoists the loop-invariant G_i G_i^T, an (m, n, n, B) array, out of the iteration and
+    # reads it, 12 times G, every iteration
+    WG = W[:m, None] * pr.G  # (m, n, B)
+    H = pr.P + jnp.eye(n, dtype=pr.P.dtype)[:, :, None] * (W[m:m + n] + W[m + n:] + delta)  # (n, n, B)
+    for i in range(m):
+        H = H + WG[i][:, None] * pr.G[i][None, :]
+    return _cholesky(H)
+
+
+def _residuals(pr: ipm.Problem, it: ipm.Iterate) -> ipm.Residuals:
+    """ipm._residuals, batch-minor."""
+    m, n = pr.G.shape[:2]
+    primal = _stack_apply(pr.G, it.x) + it.s - pr.d
+    if it.t is not None:
+        primal = primal - _pad_to_rows(it.t, n)
+    return ipm.Residuals(
+        dual=_matvec(pr.P, it.x) + pr.q + _stack_transpose(pr.G, it.z),
+        primal=pr.present * primal,
+        equality=pr.b,  # (0, B): no equalities
+        elastic=None if it.t is None else it.z[:m] + it.w - pr.penalty,
+    )
+
+
+def _weights(pr: ipm.Problem, it: ipm.Iterate, delta):
+    """ipm._weights, batch-minor: (W, e) of (M, B)."""
+    n = pr.q.shape[0]
+    denominator = it.s + delta * it.z
+    if it.t is not None:
+        denominator = denominator + it.z * _pad_to_rows(it.t / it.w, n)
+    e = pr.present / denominator
+    return it.z * e, e
+
+
+def _direction(pr, it, res, factor, W, e, r_c, r_ct) -> ipm.Iterate:
+    """ipm._direction, batch-minor and without equalities."""
+    m, n = pr.G.shape[:2]
+    Wr = W * res.primal + e * r_c  # (M, B)
+    if it.t is not None:
+        Wr = Wr - W * _pad_to_rows((r_ct + it.t * res.elastic) / it.w, n)
+    dx = _cho_solve(factor, -res.dual - _stack_transpose(pr.G, Wr))
+    C_dx = _stack_apply(pr.G, dx)  # (M, B)
+    dz = W * C_dx + Wr
+    ds = -res.primal - C_dx
+    if it.t is None:
+        return ipm.Iterate(dx, pr.present * ds, dz, it.y, None, None)
+    dt = (r_ct + it.t * res.elastic + it.t * dz[:m]) / it.w
+    dw = -res.elastic - dz[:m]
+    return ipm.Iterate(dx, pr.present * (ds + _pad_to_rows(dt, n)), dz, it.y, dt, dw)
+
+
+def _max_step(it: ipm.Iterate, d: ipm.Iterate):
+    """(B,) largest alpha in [0, 1] keeping every slack and multiplier of it + alpha d >= 0."""
+    ratios = [jnp.min(jnp.where(dv < 0, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf), axis=0)
+              for pair, dpair in zip(ipm._positive_pairs(it), ipm._positive_pairs(d))
+              for v, dv in zip(pair, dpair)]
+    return jnp.minimum(1.0, reduce(jnp.minimum, ratios))
+
+
+def _complementarity(it: ipm.Iterate):  # (B,) sum of s z (+ t w)
+    return sum(jnp.sum(u * v, axis=0) for u, v in ipm._positive_pairs(it))
+
+
+def _mehrotra_step(pr: ipm.Problem, pairs, it: ipm.Iterate, res: ipm.Residuals, delta):
+    """ipm._mehrotra_step, batch-minor: (next iterate, the direction taken); pairs (B,) is
+    ipm._pair_count."""
+    W, e = _weights(pr, it, delta)
+    factor = _factor(pr, W, delta)
+    mu = _complementarity(it) / pairs
+    tw = None if it.t is None else it.t * it.w
+    affine = _direction(pr, it, res, factor, W, e, -it.s * it.z, None if tw is None else -tw)
+    alpha = _max_step(it, affine)
+    mu_affine = _complementarity(ipm._axpy(alpha, affine, it)) / pairs
+    sigma_mu = jnp.clip(mu_affine / mu, 0.0, 1.0) ** 3 * mu
+    corrected = _direction(
+        pr, it, res, factor, W, e,
+        pr.present * (sigma_mu - it.s * it.z - affine.s * affine.z),
+        None if tw is None else sigma_mu - tw - affine.t * affine.w)
+    alpha = jnp.minimum(1.0, ipm._STEP_TO_BOUNDARY * _max_step(it, corrected))
+    return ipm._axpy(alpha, corrected, it), corrected
+
+
+def _inf_norm(v):  # (k, B) -> (B,)
+    return jnp.max(jnp.abs(v), axis=0)
+
+
+def _solved(pr: ipm.Problem, it: ipm.Iterate, res: ipm.Residuals, tol):
+    """(B,) the SOLVED test of ipm._classify, batch-minor and without equalities."""
+    Px, Cx, CTz = _matvec(pr.P, it.x), pr.present * _stack_apply(pr.G, it.x), _stack_transpose(pr.G, it.z)
+    objective = jnp.sum(it.x * (0.5 * Px + pr.q), axis=0)
+    primal_scale = 1.0 + jnp.maximum(_inf_norm(pr.d), _inf_norm(Cx))
+    dual_scale = 1.0 + jnp.maximum(jnp.maximum(_inf_norm(pr.q), _inf_norm(Px)), _inf_norm(CTz))
+    dual_residual = _inf_norm(res.dual)
+    if it.t is not None:
+        objective = objective + jnp.sum(pr.penalty * it.t, axis=0)
+        dual_residual = jnp.maximum(dual_residual, _inf_norm(res.elastic) / (1.0 + _inf_norm(pr.penalty)))
+    return ((_inf_norm(res.primal) <= tol * primal_scale)
+            & (dual_residual <= tol * dual_scale)
+            & (_complementarity(it) <= tol * (1.0 + jnp.abs(objective))))
+
+
+def _finite(tree):  # (B,) whether every entry of a member is finite
+    return reduce(jnp.logical_and, [jnp.all(jnp.isfinite(leaf), axis=tuple(range(leaf.ndim - 1)))
+                                    for leaf in jax.tree.leaves(tree)])
+
+
+def _shift_positive(v, present):
+    """ipm._shift_positive, batch-minor, on (M, B)."""
+    lowest = jnp.min(jnp.where(present > 0, v, jnp.inf), axis=0)
+    return jnp.where(lowest > 0, v, v + 1.0 - lowest)
+
+
+def _initial_iterate(pr: ipm.Problem, pairs, delta, elastic, warm_x, warm_z) -> ipm.Iterate:
+    """ipm._initial_iterate, batch-minor and without equalities."""
+    m, n = pr.G.shape[:2]
+    if warm_x is None:
+        x = _cho_solve(_factor(pr, pr.present, delta), -pr.q + _stack_transpose(pr.G, pr.present * pr.d))
+    else:
+        x = warm_x
+    s = pr.d - _stack_apply(pr.G, x)
+    z = -s if warm_z is None else jnp.concatenate([warm_z, -s[m:]])
+    s = pr.present * _shift_positive(s, pr.present) + (1.0 - pr.present)
+    z = pr.present * _shift_positive(z, pr.present)
+    if not elastic:
+        return ipm.Iterate(x, s, z, pr.b, None, None)  # y = pr.b, (0, B)
+    z = z.at[:m].set(jnp.minimum(z[:m], 0.5 * pr.penalty))
+    w = pr.penalty - z[:m]
+    t = jnp.sum(s * z, axis=0) / pairs / w
+    return ipm.Iterate(x, s, z, pr.b, t, w)
+
+
+def _batch_last(a):
+    return jnp.moveaxis(a, 0, -1)
+
+
+@partial(jax.jit, static_argnames=("elastic", "ruiz_passes"))
+def _solve_batch(qp: QP, warm_x, warm_z, iterations, tol, tol_inf, delta, penalty, elastic, ruiz_passes):
+    """qp: batch-first arrays with A (B, 0, n), b (B, 0). The scaling is ipm.py's, done on the
+    batch-first data; the scaled problem is then moved to batch-last for the iterations."""
+    B, m, n = qp.G.shape
+    scaled, sc = jax.vmap(lambda qp: equilibrate(qp, ruiz_passes))(qp)
+    scaled, sc = jax.tree.map(_batch_last, (scaled, sc))
+    d = jnp.concatenate([scaled.h, -scaled.lb, scaled.ub])  # (M, B)
+    present = jnp.isfinite(d)
+    pr = ipm.Problem(
+        P=scaled.P, q=scaled.q, G=scaled.G, d=jnp.where(present, d, 0.0),
+        present=present.astype(d.dtype), A=scaled.A, b=scaled.b,
+        penalty=(sc.cost * penalty / sc.rows_G) if elastic else None)
+    pairs = jnp.maximum(jnp.sum(pr.present, axis=0) + (m if elastic else 0), 1.0)  # (B,)
+    start = _initial_iterate(pr, pairs, delta, elastic,
+                             None if warm_x is None else _batch_last(warm_x) / sc.cols,
+                             None if warm_z is None else _batch_last(warm_z) * sc.cost / sc.rows_G)
+
+    def iteration(_, carry):  # a member stays at its first solved and at its last finite iterate
+        it, taken, _, _ = carry
+        res = _residuals(pr, it)
+        new, step = _mehrotra_step(pr, pairs, it, res, delta)
+        move = ~_solved(pr, it, res, tol) & _finite((new, step))
+        it = jax.tree.map(lambda a, b: jnp.where(move, a, b), new, it)
+        return it, taken + move, step.x, step.z
+
+    # the last direction's x and z, on which ipm._classify tests the infeasibility certificates,
+    # are carried along: cheaper than running the last iteration outside the loop, which would
+    # double the compilation time
+    carry = (start, jnp.zeros(B, jnp.int32), jnp.zeros_like(start.x), jnp.zeros_like(start.z))
+    it, taken, dx, dz = jax.lax.fori_loop(0, iterations, iteration, carry)
+    step = ipm.Iterate(dx, None, dz, it.y, None, None)  # all that ipm._classify reads of it
+    status = jax.vmap(ipm._classify, in_axes=(-1, -1, -1, -1, None, None))(
+        pr, it, _residuals(pr, it), step, tol, tol_inf)
+    stopped = jnp.where(taken < iterations, Status.NUMERICAL_ERROR, Status.MAX_ITER)
+    status = jnp.where(status == ipm._RUNNING, stopped, status).astype(jnp.int32)
+    return jax.vmap(ipm._unscale, in_axes=(0, -1, -1, 0, 0))(qp, it, sc, taken, status)
+
+
+def solve_qp_fixed(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None, regularization=None,
+                   elastic=False, penalty=1e4, warm_start=None, ruiz_passes=3) -> Solution:
+    """Solve B problems min 1/2 x^T P x + q^T x s.t. G x <= h, lb <= x <= ub with `iterations`
+    interior-point iterations each (module docstring); the batch axis leads every argument:
+    P (B, n, n), q (B, n), G (B, m, n), h (B, m), lb and ub (B, n).
+
+    Options are solve_qp's (solver.py), with `iterations` in place of max_iter: the batch always
+    runs that many, members stop moving once solved (a traced value: changing it does not
+    recompile). The default 15 leaves about 2e-4 of random controller QPs unconverged in float32
+    and 1e-4 in float64, as few as solve_qp with max_iter 30 (12 leaves 1e-3, 10 leaves 3e-2);
+    the relaxed problems of elastic mode on infeasible data take 16-22. Returns a Solution with
+    a leading batch axis; `iterations` counts the steps each member took, `status` is SOLVED
+    where the final iterate passes solve_qp's tolerances. Jit-able with elastic and
+    ruiz_passes static; the dtype follows the inputs.
+    """
+    x0, z0 = (None, None) if warm_start is None else warm_start
+    values = (P, q, G, h, lb, ub, x0, z0)
+    dtype = _dtype(values)
+    default_tol, default_tol_inf = ipm.default_tolerances(dtype)
+    tol = default_tol if tol is None else tol
+    tol_inf = default_tol_inf if tol_inf is None else tol_inf
+    if regularization is None:
+        regularization = 1e-9 if jnp.finfo(dtype).bits == 64 else 1e-5
+    P, q, G, h, lb, ub, x0, z0 = [None if v is None else jnp.asarray(v, dtype) for v in values]
+    B, n = q.shape
+    qp = QP(P, q, G, h, jnp.zeros((B, 0, n), dtype), jnp.zeros((B, 0), dtype), lb, ub)
+    options = [jnp.asarray(o, dtype) for o in (tol, tol_inf, regularization, penalty)]
+    return _solve_batch(qp, x0, z0, jnp.asarray(iterations, jnp.int32), *options,
+                        elastic=elastic, ruiz_passes=ruiz_passes)
