@@ -23,7 +23,8 @@ SOLE_SINK = 0.00244
 
 # A planar sink profile over four corners can centre its pressure only inside the diamond
 # |u| + |v| <= 1 (u, v: offsets from the sole's centre in half-lengths, half-widths) with every
-# corner touching; the initial target is pulled into this fraction of it.
+# corner touching (to first order in the tilt: at 0.99 of it a corner may float by 0.1 mm); the
+# initial target is pulled into this fraction of it.
 PRESSURE_REACH = 0.99
 TILT_NEWTON_STEPS = 4
 

@@ -1,5 +1,6 @@
 import importlib.util
 import pathlib
+import tomllib
 
 import pytest
 
@@ -122,7 +123,16 @@ def test_overrides_are_validated_and_blamed_on_set(write_config):
         config.load(path, {"grid.dx.step.x": 1})
 
 
-@pytest.mark.parametrize("path", sorted(SWEEPS.glob("*.toml")), ids=lambda p: p.name)
+def _fake_plant_sweeps():
+    """Shipped sweeps that vary only what the fake plant has (the others name biped-only parameters)."""
+    names = {p.name for p in fake.PARAMETERS}
+    def keys(path):
+        doc = tomllib.loads(path.read_text())
+        return set(doc.get("grid", {})) | {k for case in doc.get("case", []) for k in case if k != "name"}
+    return [p for p in sorted(SWEEPS.glob("*.toml")) if keys(p) <= names]
+
+
+@pytest.mark.parametrize("path", _fake_plant_sweeps(), ids=lambda p: p.name)
 def test_shipped_sweeps_are_valid_for_the_fake_plant(path):
     cfg = config.load(path, {"plant": "fake"})
     config.check(cfg, fake.PARAMETERS, "fake")
