@@ -1,5 +1,8 @@
 """`slidebal validate`'s checks: the JAX QP and kinematics agree with the C/Clarabel reference."""
 
+import subprocess
+import sys
+
 import pytest
 
 from slidebal import validate
@@ -17,6 +20,9 @@ def test_kinematics_check_passes():
 
 @pytest.mark.mjx
 def test_episode_check_passes():
-    """One 0.05 s episode on both backends (MJX compiles for a minute or more on a CPU)."""
-    check = validate.check_episode(0.05)
-    assert check.passed, check
+    """One 0.05 s episode on both backends (MJX compiles for a minute or more on a CPU), in a fresh
+    interpreter: at the end of the whole suite's process (hundreds of programs compiled before) the
+    compile of this program crashed the process (SIGSEGV/SIGABRT, 2026-12-12); alone it passes."""
+    code = "from slidebal import validate; c = validate.check_episode(0.05); print(c); raise SystemExit(0 if c.passed else 1)"
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=1800)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
