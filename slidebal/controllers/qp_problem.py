@@ -99,20 +99,6 @@ def _horizontal_force(pr: Problem):
     return rows, const
 
 
-def inequalities(pr: Problem, lim: Limits):
-    """The constraints on qddot (n,): G qddot <= h (torque limits, FRI in the polygon, F_z, friction;
-    2n + 9 rows) and lb <= qddot <= ub (joint-angle limits)."""
-    H = pr.dyn.H
-    aff = fri.affine(pr.kin, pr.mass, pr.dyn.inertia)
-    fri_rows, fri_rhs = _fri_rows(aff.rows, aff.const, lim)
-    f_rows, f_const = _horizontal_force(pr)
-    fr_rows, fr_rhs = _friction_rows(f_rows, f_const, aff.rows[2], aff.const[2], lim.friction)
-    G = jnp.concatenate([H, -H, fri_rows, fr_rows])
-    h = jnp.concatenate([lim.torque - pr.dyn.bias, lim.torque + pr.dyn.bias, fri_rhs, fr_rhs])
-    lb, ub = _joint_bounds(pr, lim)
-    return G, h, lb, ub
-
-
 def condensed(pr: Problem, lim: Limits, w: Weights) -> QP:
     """The QP over qddot alone: n variables, 2n + 9 rows, n two-sided bounds."""
     n = pr.q.shape[0]
@@ -120,7 +106,13 @@ def condensed(pr: Problem, lim: Limits, w: Weights) -> QP:
     r = pr.yddot_des - pr.out.Psi_const  # slack = r - Psi qddot
     P = Psi.T @ (w.slack[:, None] * Psi) + H.T @ (w.torque[:, None] * H) + w.regularization * jnp.eye(n, dtype=H.dtype)
     q = -Psi.T @ (w.slack * r) + H.T @ (w.torque * pr.dyn.bias)
-    G, h, lb, ub = inequalities(pr, lim)
+    aff = fri.affine(pr.kin, pr.mass, pr.dyn.inertia)
+    fri_rows, fri_rhs = _fri_rows(aff.rows, aff.const, lim)
+    f_rows, f_const = _horizontal_force(pr)
+    fr_rows, fr_rhs = _friction_rows(f_rows, f_const, aff.rows[2], aff.const[2], lim.friction)
+    G = jnp.concatenate([H, -H, fri_rows, fr_rows])
+    h = jnp.concatenate([lim.torque - pr.dyn.bias, lim.torque + pr.dyn.bias, fri_rhs, fr_rhs])
+    lb, ub = _joint_bounds(pr, lim)
     return QP(P=0.5 * (P + P.T), q=q, G=G, h=h, lb=lb, ub=ub)
 
 

@@ -29,6 +29,7 @@ from slidebal.controllers.qp_problem import Limits, Problem, Weights
 from slidebal.dynamics import Dynamics
 from slidebal.kinematics import Kinematics
 from slidebal.outputs import Outputs
+from slidebal.qp.types import QP
 
 
 class SlidingGains(NamedTuple):
@@ -72,7 +73,9 @@ class Command(NamedTuple):
     slack: jax.Array  # (12,) yddot_des - ycont
 
 
-def finish(pr: Problem, qddot, state: SlidingState, q, qdot, g: SlidingGains, dt) -> tuple[Command, SlidingState]:
+def finish(pr: Problem, qp: QP, qddot, state: SlidingState, q, qdot, g: SlidingGains, dt) -> tuple[Command, SlidingState]:
+    """Torques for the plant from the QP's solution qddot (n,); qp is the step's condensed QP (its
+    constraints bound the sliding correction)."""
     tau = pr.dyn.H @ qddot + pr.dyn.bias
     q_err, qdot_err = q - state.q_nom, qdot - state.qdot_nom
     s = qdot_err + g.slope * q_err
@@ -81,8 +84,7 @@ def finish(pr: Problem, qddot, state: SlidingState, q, qdot, g: SlidingGains, dt
     # The correction adds H^-1 tau_fb to the model's accelerations; scale it back (alpha <= 1) where
     # it would push the model's FRI out of the polygon or a torque past its limit, so the QP's
     # constraints hold for what the plant gets. (Applied raw, it rolled the foot within 0.1 s.)
-    tau_fb = tau_fb * qp_problem.feasible_fraction(*qp_problem.inequalities(pr, g.limits), qddot,
-                                                  jnp.linalg.solve(pr.dyn.H, tau_fb))
+    tau_fb = tau_fb * qp_problem.feasible_fraction(qp.G, qp.h, qp.lb, qp.ub, qddot, jnp.linalg.solve(pr.dyn.H, tau_fb))
     qdot_nom = state.qdot_nom + dt * qddot
     next_state = SlidingState(q_nom=state.q_nom + dt * qdot_nom, qdot_nom=qdot_nom)
     ycont = pr.out.Psi @ qddot + pr.out.Psi_const

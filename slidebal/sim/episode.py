@@ -4,7 +4,7 @@ A control step is split around the QP solve so that the jax backend can call the
 solver and the cpu backend Clarabel with the same arithmetic on either side:
 
     prepare(ctx, kin, dyn, q)                   -> Problem, condensed QP
-    finish(ctx, problem, qddot, state, q, qdot) -> torques, controller state, step info
+    finish(ctx, problem, qp, qddot, state, q, qdot) -> torques, controller state, step info
 
 Metrics are a running accumulator (`Tally`) updated from a per-step `Observation` of the plant.
 """
@@ -55,8 +55,9 @@ def context(cells, p: BipedParams, base: kinematics.Chain, dtype) -> Context:
     q_nom = posture.nominal(base, p)  # true model: the setpoint is a property of the plant
     y_set = posture.setpoint(base, q_nom)
     B = np.shape(cells["dx"])
+    dx, dy = jnp.asarray(cells["dx"], dtype), jnp.asarray(cells["dy"], dtype)  # (B,) [m]
     q0 = jax.vmap(lambda dx, dy, lean: posture.displaced(base, q_nom, dx, dy, lean == cell.LEANS.index("upright")))(
-        jnp.asarray(cells["dx"], dtype), jnp.asarray(cells["dy"], dtype), jnp.asarray(cells["lean"]))
+        dx, dy, jnp.asarray(cells["lean"]))
     bcast = lambda x: jnp.broadcast_to(x, B + jnp.shape(x))  # noqa: E731
     chains = jax.vmap(lambda me, ie: kinematics.scale_inertia(jax.tree.map(jnp.asarray, base), me, ie))(
         jnp.asarray(cells["mass_error"], dtype), jnp.asarray(cells["inertia_error"], dtype))
@@ -64,7 +65,7 @@ def context(cells, p: BipedParams, base: kinematics.Chain, dtype) -> Context:
     joint_inertia = jnp.diag(dynamics.dynamics(kin0, base.mass, base.inertia).H)
     return Context(
         chain=chains, y_set=bcast(y_set), q0=q0,
-        cop0=jnp.stack([jnp.asarray(cells["dx"], dtype), jnp.asarray(cells["dy"], dtype)], -1),
+        cop0=jnp.stack([dx, dy], -1),
         sliding=cell.sliding_gains(cells, p, dtype, joint_inertia), static=cell.static_gains(cells, dtype),
         use_static=jnp.asarray(cells["controller"]) == cell.CONTROLLERS.index("static"),
         polygon=bcast(jnp.asarray(p.support_polygon(), dtype)), pelvis_z0=bcast(kin0.pelvis[2]),
@@ -90,8 +91,8 @@ class StepInfo(NamedTuple):
     tau: jax.Array  # (n,) [N m] to the plant
 
 
-def finish(ctx: Context, pr: Problem, qddot, state: sliding.SlidingState, q, qdot, dt):
-    cmd, next_state = sliding.finish(pr, qddot, state, q, qdot, ctx.sliding, dt)
+def finish(ctx: Context, pr: Problem, qp, qddot, state: sliding.SlidingState, q, qdot, dt):
+    cmd, next_state = sliding.finish(pr, qp, qddot, state, q, qdot, ctx.sliding, dt)
     tau_static = static_jacobian.torques(pr.out, pr.dyn, ctx.chain.mass, ctx.y_set, ctx.static,
                                          ctx.polygon, ctx.sliding.limits.torque)
     tau = jnp.where(ctx.use_static, tau_static, cmd.tau_plant)

@@ -70,7 +70,7 @@ def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), 
             kin, dyn = capi.evaluate(cm, cd, q, qdot)
             pr, qp = prepare(ctx, kin, dyn, q)
             x = _solve(qp, elastic)
-            tau, state, info = finish(ctx, pr, x, state, q, qdot, dt)
+            tau, state, info = finish(ctx, pr, qp, x, state, q, qdot, dt)
             d.ctrl[:] = np.asarray(tau)
             for _ in range(settings.control_every):
                 mujoco.mj_step(m, d)
