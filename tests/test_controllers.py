@@ -100,6 +100,25 @@ def test_polygon_margin_is_per_cell():
     np.testing.assert_allclose(np.asarray(g.limits.polygon), want, atol=1e-7)
 
 
+def test_output_group_gains_and_support_load_are_per_cell():
+    """body_kp, swing_kp, slack_weight_swing land on their outputs' rows (critically damped), the
+    other rows keep their values; support_load is the QP's least F_z as a fraction of body weight."""
+    p = BipedParams()
+    c = cell.defaults(2)
+    c["body_kp"][:], c["swing_kp"][:], c["slack_weight_swing"][:] = [30.0, 100.0], [60.0, 10.0], [1.0, 50.0]
+    c["support_load"][:] = [0.0, 0.8]
+    g = cell.sliding_gains(c, p, np.float64, np.ones(12))
+    kp, kd, w = (np.asarray(a) for a in (g.kp, g.kd, g.weights.slack))
+    np.testing.assert_allclose(kp[:, 3:6], [[30.0] * 3, [100.0] * 3])
+    np.testing.assert_allclose(kp[:, 6:9], [[60.0] * 3, [10.0] * 3])
+    np.testing.assert_allclose(kp[0], kp[1][[0, 1, 2]].tolist() + kp[0][3:].tolist())  # COM and height shared
+    np.testing.assert_allclose(kd[:, 2:], 2.0 * np.sqrt(kp[:, 2:]))
+    np.testing.assert_allclose(kd[:, :2], c["com_kd"][:, None] * np.ones((2, 2)))
+    np.testing.assert_allclose(w[:, 6:], [[1.0] * 6, [50.0] * 6])
+    np.testing.assert_allclose(w[:, :6], w[[1, 0], :6])
+    np.testing.assert_allclose(np.asarray(g.limits.fz_min), [0.0, 0.8 * p.mass * cell.GRAVITY])
+
+
 def test_static_controller_ankle_clip_matches_the_static_cop():
     """The clip bounds put the static CoP, (-tau_pitch, tau_roll) / (M g), on the polygon edges."""
     p = BipedParams()

@@ -35,20 +35,24 @@ PARAMETERS = (
     Parameter("sliding_phi", 0.5, "rad/s", "boundary layer of sat(s/phi); 0 -> sgn", 0.0, 100.0),
     Parameter("com_kp", 40.0, "1/s^2", "sliding controller COM x/y stiffness", 0.0, 1e4),
     Parameter("com_kd", 13.0, "1/s", "sliding controller COM x/y damping", 0.0, 1e3),
+    Parameter("body_kp", 30.0, "1/s^2", "sliding controller body roll/pitch/yaw stiffness (critically damped)", 0.0, 1e4),
+    Parameter("swing_kp", 60.0, "1/s^2", "sliding controller swing-foot position stiffness (critically damped)", 0.0, 1e4),
     Parameter("static_com_kp", 1000.0, "N/m", "static controller COM x/y stiffness", 0.0, 1e5),
     Parameter("static_com_kd_ratio", 0.3, "s", "static controller COM damping / stiffness", 0.0, 10.0),
     Parameter("slack_weight_com", 1e4, "", "QP cost of the COM x/y acceleration slacks", 0.0, 1e8),
     Parameter("slack_weight_height", 100.0, "", "QP cost of the body height acceleration slack", 0.0, 1e8),
     Parameter("slack_weight_body", 10.0, "", "QP cost of the body roll/pitch/yaw acceleration slacks", 0.0, 1e8),
+    Parameter("slack_weight_swing", 1.0, "", "QP cost of the six swing-foot pose acceleration slacks", 0.0, 1e8),
     Parameter("torque_weight", 1e-4, "", "QP cost of joint torques", 0.0, 1e3),
     Parameter("polygon_margin", 0.01, "m", "the sliding controller's QP keeps the FRI this far inside the foot", 0.0, 0.04),
+    Parameter("support_load", 0.068, "", "least vertical ground force the sliding controller's QP allows, / body weight", 0.0, 1.0),
 )
 CHOICES = {p.name for p in PARAMETERS if p.choices}  # integer-coded parameters (index into the choices)
 
-# Gains of the other outputs (body z, roll, pitch, yaw, swing foot x, y, z, roll, pitch, yaw).
-OTHER_KP = np.array([100.0, 30.0, 30.0, 30.0, 60.0, 60.0, 60.0, 30.0, 30.0, 30.0])  # [1/s^2]
-OTHER_KD = 2.0 * np.sqrt(OTHER_KP)  # critically damped [1/s]
-SWING_SLACK_WEIGHT = 1.0  # QP cost of the six swing-foot slacks (the least important outputs)
+# Stiffness of the body height and the swing foot's orientation [1/s^2] (critically damped).
+HEIGHT_KP = 100.0
+SWING_ANGLE_KP = 30.0
+GRAVITY = 9.81  # [m/s^2]
 STATIC_OTHER_KP = np.array([3000.0, 600.0, 600.0, 300.0, 300.0, 300.0, 300.0, 2.0, 2.0, 2.0])  # [N/m | N m/rad]
 STATIC_OTHER_KD = 0.1 * STATIC_OTHER_KP
 # The sliding term (eq. 18) acts on every joint but the stance ankle's two: their torques place the
@@ -56,7 +60,6 @@ STATIC_OTHER_KD = 0.1 * STATIC_OTHER_KP
 # (with 10-20 % mass error the lateral case fell with the term on and recovered with it off).
 SLIDING_JOINTS = np.r_[0.0, 0.0, np.ones(10)]
 JOINT_HORIZON = 0.1  # [s] look-ahead of the joint-limit bounds
-FZ_MIN = 50.0  # [N]
 
 
 def defaults(batch: int) -> dict[str, np.ndarray]:
@@ -64,9 +67,18 @@ def defaults(batch: int) -> dict[str, np.ndarray]:
 
 
 def _rows(com, other):
-    """(B, 12) gains: COM x, y from a per-cell (B,) array, the rest fixed."""
+    """(B, 12) per-output values in output order: COM x, y from com (B,), the other ten outputs
+    (body z; body roll, pitch, yaw; swing foot x, y, z; swing roll, pitch, yaw) from other (..., 10)."""
     com = jnp.asarray(com)
-    return jnp.concatenate([jnp.stack([com, com], -1), jnp.broadcast_to(jnp.asarray(other, com.dtype), com.shape + (10,))], -1)
+    other = jnp.broadcast_to(jnp.asarray(other, com.dtype), com.shape + (10,))
+    return jnp.concatenate([jnp.stack([com, com], -1), other], -1)
+
+
+def _others(height, body, swing, swing_angle):
+    """(..., 10) the other ten outputs' values from per-group (B,) arrays or scalars."""
+    counts = (1, 3, 3, 3)
+    groups = jnp.broadcast_arrays(*[jnp.asarray(v) for v in (height, body, swing, swing_angle)])
+    return jnp.concatenate([jnp.repeat(g[..., None], k, -1) for g, k in zip(groups, counts)], -1)
 
 
 def sliding_gains(cells: Mapping, p: BipedParams, dtype, joint_inertia) -> SlidingGains:
@@ -80,16 +92,18 @@ def sliding_gains(cells: Mapping, p: BipedParams, dtype, joint_inertia) -> Slidi
     limits = Limits(
         torque=full(np.array([j.torque for j in p.joints])),
         q_min=full(np.array([j.range[0] for j in p.joints])), q_max=full(np.array([j.range[1] for j in p.joints])),
-        polygon=polygon, horizon=full(JOINT_HORIZON), fz_min=full(FZ_MIN), friction=full(0.0),
+        polygon=polygon, horizon=full(JOINT_HORIZON), fz_min=c["support_load"] * p.mass * GRAVITY, friction=full(0.0),
     )
-    slack = jnp.concatenate([jnp.stack([c["slack_weight_com"]] * 2 + [c["slack_weight_height"]] + [c["slack_weight_body"]] * 3, -1),
-                             jnp.full(B + (6,), SWING_SLACK_WEIGHT, dtype)], -1)  # (B, 12) in output order
+    slack = _rows(c["slack_weight_com"], _others(c["slack_weight_height"], c["slack_weight_body"],
+                                                 c["slack_weight_swing"], c["slack_weight_swing"]))
+    other_kp = _others(HEIGHT_KP, c["body_kp"], c["swing_kp"], SWING_ANGLE_KP)  # (B, 10) [1/s^2]
+    kp, kd = _rows(c["com_kp"], other_kp), _rows(c["com_kd"], 2.0 * jnp.sqrt(other_kp))
     weights = Weights(slack=slack,
                       torque=jnp.broadcast_to(c["torque_weight"][..., None], B + (n,)),
                       regularization=full(1e-6))
     per_joint = lambda x: x[..., None] * jnp.asarray(joint_inertia * SLIDING_JOINTS, dtype)  # noqa: E731
     return SlidingGains(
-        kp=_rows(c["com_kp"], OTHER_KP), kd=_rows(c["com_kd"], OTHER_KD), weights=weights, limits=limits,
+        kp=kp, kd=kd, weights=weights, limits=limits,
         on=c["sliding"], k=per_joint(c["sliding_k"]), slope=jnp.broadcast_to(c["sliding_lambda"][..., None], B + (n,)),
         damping=per_joint(c["sliding_damping"]), phi=c["sliding_phi"],
     )
