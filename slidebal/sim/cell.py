@@ -101,7 +101,8 @@ def sliding_gains(cells: Mapping, p: BipedParams, dtype, joint_inertia) -> Slidi
     weights = Weights(slack=slack,
                       torque=jnp.broadcast_to(c["torque_weight"][..., None], B + (n,)),
                       regularization=full(1e-6))
-    per_joint = lambda x: x[..., None] * jnp.asarray(joint_inertia * SLIDING_JOINTS, dtype)  # noqa: E731
+    scale = jnp.asarray(joint_inertia, dtype) * jnp.asarray(SLIDING_JOINTS, dtype)  # (n,) [kg m^2]
+    per_joint = lambda x: x[..., None] * scale  # noqa: E731
     return SlidingGains(
         kp=kp, kd=kd, weights=weights, limits=limits,
         on=c["sliding"], k=per_joint(c["sliding_k"]), slope=jnp.broadcast_to(c["sliding_lambda"][..., None], B + (n,)),
