@@ -2,13 +2,15 @@
 condensed controller shape (random_qp.controller_qps: n = 12, 29 rows of G, 24 bounds).
 
 JAX: one jit per (batch, dtype) of the solver chosen, solve_qp (interior point with early exit,
-"ipm") or solve_qp_fixed (fixed iterations, batch-minor, "fixed"), timed after compilation with
+"ipm"), solve_qp_fixed (fixed iterations, batch-minor, "fixed") or solve_qp_pallas (the same
+iterations in one Pallas kernel, CUDA GPUs only, "pallas"), timed after compilation with
 block_until_ready, best of `repeats`. Clarabel: the same problems one at a time through
 solve_reference (NumPy, float64). Records are dicts; `main` prints a table and can write JSON
 lines:
 
     python -m slidebal.qp.bench --batches 1 256 --dtypes float64 --json out.jsonl
     python -m slidebal.qp.bench --solver fixed --iterations 15 --batches 65536 --dtypes float32
+    python -m slidebal.qp.bench --solver pallas --batches 262144 --dtypes float32 --reference-count 0
 """
 
 import argparse
@@ -19,6 +21,7 @@ import jax
 import numpy as np
 
 from slidebal.qp.fixed import solve_qp_fixed
+from slidebal.qp.pallas import solve_qp_pallas
 from slidebal.qp.random_qp import controller_qps
 from slidebal.qp.solver import solve_qp
 
@@ -26,6 +29,7 @@ from slidebal.qp.solver import solve_qp
 SOLVERS = {
     "ipm": lambda qp, **options: solve_qp(*qp, **options),
     "fixed": lambda qp, **options: solve_qp_fixed(qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub, **options),
+    "pallas": lambda qp, **options: solve_qp_pallas(qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub, **options),
 }
 
 
@@ -35,7 +39,8 @@ def _device_kind() -> str:
 
 def bench_jax(batch: int, dtype: str, repeats: int = 5, seed: int = 0, solver: str = "ipm", **options) -> dict:
     """Solves per second of the jitted SOLVERS[solver] on `batch` controller QPs of `dtype`.
-    `iterations` in the record is the mean count of steps taken (for "fixed": until solved)."""
+    `iterations` in the record is the mean count of steps taken (for "fixed" and "pallas": until
+    solved)."""
     with jax.enable_x64(dtype == "float64"):
         qp = jax.device_put(controller_qps(np.random.default_rng(seed), batch, dtype))
         solve = jax.jit(lambda qp: SOLVERS[solver](qp, **options))
@@ -103,16 +108,16 @@ def main(argv=None) -> list[dict]:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--reference-count", type=int, default=200, help="Clarabel solves (0: skip)")
     parser.add_argument("--solver", choices=sorted(SOLVERS), default="ipm",
-                        help="ipm: solve_qp; fixed: solve_qp_fixed")
+                        help="ipm: solve_qp; fixed: solve_qp_fixed; pallas: solve_qp_pallas (CUDA GPU)")
     parser.add_argument("--max-iter", type=int, default=None, help="solve_qp's max_iter (default: its own)")
     parser.add_argument("--iterations", type=int, default=None,
-                        help="solve_qp_fixed's iterations (default: its own)")
+                        help="solve_qp_fixed's and solve_qp_pallas's iterations (default: theirs)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="append records as JSON lines to this path")
     args = parser.parse_args(argv)
     if (args.iterations if args.solver == "ipm" else args.max_iter) is not None:
-        parser.error("--max-iter applies to --solver ipm, --iterations to --solver fixed")
-    given = {"ipm": {"max_iter": args.max_iter}, "fixed": {"iterations": args.iterations}}[args.solver]
+        parser.error("--max-iter applies to --solver ipm, --iterations to --solver fixed and pallas")
+    given = {"max_iter": args.max_iter} if args.solver == "ipm" else {"iterations": args.iterations}
     options = {name: value for name, value in given.items() if value is not None}
     records = run_bench(args.batches, args.dtypes, args.repeats, args.reference_count, args.seed, args.solver,
                         **options)

@@ -25,7 +25,7 @@ residual creep above tol again: of 8192 random controller QPs, 1.4% solved at so
 up to 20 were no longer solved at 20), and at its last finite iterate when a
 step is non-finite (the step from that iterate is the same every time, so it stays there; the
 status is then NUMERICAL_ERROR). `Solution.iterations` counts the steps a member took, as
-solve_qp's does.
+solve_qp's does. pallas.py runs the same iterations in one GPU kernel, through _solve's `loop`.
 """
 
 from functools import partial, reduce
@@ -61,19 +61,20 @@ def _pad_to_rows(v_G, n):  # (m, B) -> (M, B) zeros on the bound rows
 
 
 def _cholesky(H):
-    """Unrolled Cholesky of H (n, n, B): (L, inverse_diagonal) with L[i][j] (B,) for j < i and
+    """Unrolled Cholesky of H (n, n, B), or of nested lists H[i][j] of (B,) vectors (it reads
+    the lower triangle): (L, inverse_diagonal) with L[i][j] (B,) for j < i and
     inverse_diagonal[j] = 1 / L_jj (B,), all the substitutions need. A non-positive pivot gives
-    NaN, which the caller's finiteness test catches. Here and in _cho_solve, each entry starts
+    NaN, which the caller's finiteness test catches. Here and in _substitute, each entry starts
     from the data and subtracts one product at a time, as LAPACK does: in float32 that is
     markedly more accurate than subtracting a separately accumulated sum (measured: 0.3% of
     random controller QPs stall unconverged the other way, 0.01% this way)."""
-    n = H.shape[0]
+    n = len(H)
     L = [[None] * i for i in range(n)]
     inverse_diagonal = [None] * n
     for j in range(n):
-        inverse_diagonal[j] = 1.0 / jnp.sqrt(_subtract_products(H[j, j], L[j], L[j]))
+        inverse_diagonal[j] = 1.0 / jnp.sqrt(_subtract_products(H[j][j], L[j], L[j]))
         for i in range(j + 1, n):
-            L[i][j] = _subtract_products(H[i, j], L[i], L[j]) * inverse_diagonal[j]
+            L[i][j] = _subtract_products(H[i][j], L[i], L[j]) * inverse_diagonal[j]
     return L, inverse_diagonal
 
 
@@ -84,7 +85,13 @@ def _subtract_products(a, u, v):  # a - u[0] v[0] - u[1] v[1] - ... over the sho
 
 
 def _cho_solve(factor, g):
-    """H^-1 g (n, B) from _cholesky's factor of H, by unrolled forward and back substitution."""
+    """H^-1 g (n, B) from _cholesky's factor of H."""
+    return jnp.stack(_substitute(factor, g))
+
+
+def _substitute(factor, g):
+    """H^-1 g as a list of n (B,) vectors, g (n, B) or such a list, by unrolled forward and back
+    substitution on _cholesky's factor of H."""
     L, inverse_diagonal = factor
     n = len(inverse_diagonal)
     y = []
@@ -93,7 +100,7 @@ def _cho_solve(factor, g):
     x = [None] * n
     for i in reversed(range(n)):  # L^T x = y
         x[i] = _subtract_products(y[i], [L[k][i] for k in range(i + 1, n)], x[i + 1:]) * inverse_diagonal[i]
-    return jnp.stack(x)
+    return x
 
 
 def _factor(pr: ipm.Problem, W, delta):
@@ -236,11 +243,33 @@ def _batch_last(a):
     return jnp.moveaxis(a, 0, -1)
 
 
-@partial(jax.jit, static_argnames=("elastic", "ruiz_passes"))
-def _solve_batch(qp: QP, warm_x, warm_z, iterations, tol, tol_inf, delta, penalty, elastic, ruiz_passes):
+def _iterate(pr: ipm.Problem, pairs, start: ipm.Iterate, iterations, tol, delta):
+    """`iterations` Mehrotra steps from `start`, a member staying at its first solved and at its
+    last finite iterate (module docstring), in XLA: (last iterate, steps taken (B,) int32, the
+    last direction's x (n, B) and z (M, B))."""
+    B = pairs.shape[0]
+
+    def iteration(_, carry):
+        it, taken, _, _ = carry
+        res = _residuals(pr, it)
+        new, step = _mehrotra_step(pr, pairs, it, res, delta)
+        move = ~_solved(pr, it, res, tol) & _finite((new, step))
+        it = jax.tree.map(lambda a, b: jnp.where(move, a, b), new, it)
+        return it, taken + move, step.x, step.z
+
+    # the last direction's x and z, on which ipm._classify tests the infeasibility certificates,
+    # are carried along: cheaper than running the last iteration outside the loop, which would
+    # double the compilation time
+    carry = (start, jnp.zeros(B, jnp.int32), jnp.zeros_like(start.x), jnp.zeros_like(start.z))
+    return jax.lax.fori_loop(0, iterations, iteration, carry)
+
+
+@partial(jax.jit, static_argnames=("elastic", "ruiz_passes", "loop"))
+def _solve_batch(qp: QP, warm_x, warm_z, iterations, tol, tol_inf, delta, penalty, elastic, ruiz_passes, loop):
     """qp: batch-first arrays with A (B, 0, n), b (B, 0). The scaling is ipm.py's, done on the
-    batch-first data; the scaled problem is then moved to batch-last for the iterations."""
-    B, m, n = qp.G.shape
+    batch-first data; the scaled problem is then moved to batch-last for the iterations, which
+    `loop` runs (_iterate's signature and return; hashable, it is static)."""
+    m = qp.G.shape[1]
     scaled, sc = jax.vmap(lambda qp: equilibrate(qp, ruiz_passes))(qp)
     scaled, sc = jax.tree.map(_batch_last, (scaled, sc))
     d = jnp.concatenate([scaled.h, -scaled.lb, scaled.ub])  # (M, B)
@@ -253,20 +282,7 @@ def _solve_batch(qp: QP, warm_x, warm_z, iterations, tol, tol_inf, delta, penalt
     start = _initial_iterate(pr, pairs, delta, elastic,
                              None if warm_x is None else _batch_last(warm_x) / sc.cols,
                              None if warm_z is None else _batch_last(warm_z) * sc.cost / sc.rows_G)
-
-    def iteration(_, carry):  # a member stays at its first solved and at its last finite iterate
-        it, taken, _, _ = carry
-        res = _residuals(pr, it)
-        new, step = _mehrotra_step(pr, pairs, it, res, delta)
-        move = ~_solved(pr, it, res, tol) & _finite((new, step))
-        it = jax.tree.map(lambda a, b: jnp.where(move, a, b), new, it)
-        return it, taken + move, step.x, step.z
-
-    # the last direction's x and z, on which ipm._classify tests the infeasibility certificates,
-    # are carried along: cheaper than running the last iteration outside the loop, which would
-    # double the compilation time
-    carry = (start, jnp.zeros(B, jnp.int32), jnp.zeros_like(start.x), jnp.zeros_like(start.z))
-    it, taken, dx, dz = jax.lax.fori_loop(0, iterations, iteration, carry)
+    it, taken, dx, dz = loop(pr, pairs, start, iterations, tol, delta)
     step = ipm.Iterate(dx, None, dz, it.y, None, None)  # all that ipm._classify reads of it
     status = jax.vmap(ipm._classify, in_axes=(-1, -1, -1, -1, None, None))(
         pr, it, _residuals(pr, it), step, tol, tol_inf)
@@ -290,6 +306,13 @@ def solve_qp_fixed(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None,
     where the final iterate passes solve_qp's tolerances. Jit-able with elastic and
     ruiz_passes static; the dtype follows the inputs.
     """
+    return _solve(_iterate, P, q, G, h, lb, ub, iterations, tol, tol_inf, regularization, elastic, penalty,
+                  warm_start, ruiz_passes)
+
+
+def _solve(loop, P, q, G, h, lb, ub, iterations, tol, tol_inf, regularization, elastic, penalty, warm_start,
+           ruiz_passes) -> Solution:
+    """solve_qp_fixed with its iterations run by `loop` (_solve_batch)."""
     x0, z0 = (None, None) if warm_start is None else warm_start
     values = (P, q, G, h, lb, ub, x0, z0)
     dtype = _dtype(values)
@@ -303,4 +326,4 @@ def solve_qp_fixed(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None,
     qp = QP(P, q, G, h, jnp.zeros((B, 0, n), dtype), jnp.zeros((B, 0), dtype), lb, ub)
     options = [jnp.asarray(o, dtype) for o in (tol, tol_inf, regularization, penalty)]
     return _solve_batch(qp, x0, z0, jnp.asarray(iterations, jnp.int32), *options,
-                        elastic=elastic, ruiz_passes=ruiz_passes)
+                        elastic=elastic, ruiz_passes=ruiz_passes, loop=loop)

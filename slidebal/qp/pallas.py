@@ -1,0 +1,259 @@
+"""`solve_qp_pallas`: solve_qp_fixed with all its iterations in one Pallas kernel (Triton, GPU).
+
+Why. solve_qp_fixed's iteration is elementwise over the batch, yet XLA splits it into some 170
+fusions per iteration that pass the (B,) intermediates (the unrolled Cholesky's entries, the row
+products) through GPU memory, so the iteration is bound by memory traffic. Here one pallas_call
+runs every iteration: the grid is 1-D over blocks of `block` members, one member per GPU thread.
+Each scalar entry of a member's data or iterate is a (block,) vector, loaded from fixed.py's
+batch-last arrays with static indices (G_ref[i, j, :]) and kept in registers (at worst spilled
+to local memory, which L1 caches); matrices and stacked rows are Python lists of such vectors,
+so every traced operation is elementwise on (block,) vectors, all that Triton lowers well (it
+has no slicing, concatenation or reduction along a short axis of a register tensor).
+
+The iteration is fixed.py's, operation for operation in the same order (its unrolled Cholesky
+and substitutions are called as they are; the products, residuals, weights, directions, step
+lengths and the SOLVED test are restated here on lists), with fixed.py's rule that a member stops
+moving once solved or when a step is non-finite. Everything outside the loop is fixed.py's too:
+equilibration, starting point, classification, unscaling (fixed._solve with this loop). On the
+same inputs both agree to rounding (summation order inside XLA's reductions may differ; on
+the GPU, Triton contracts products and sums into FMAs and divides to within 2 ulp in float32).
+Triton's minimum and maximum ignore a NaN operand where XLA's return it; the finiteness test
+reads every entry of the new iterate and of the direction, so a NaN still stops its member.
+
+Scope: the kernel covers elastic=False and problems with at least one row of G; elastic=True
+runs fixed.py's XLA loop instead. Float32 and float64 alike.
+"""
+
+from dataclasses import dataclass
+from functools import reduce
+
+import jax
+import jax.numpy as jnp
+from jax.experimental import pallas as pl
+from jax.experimental.pallas import triton as pltriton
+
+from slidebal.qp import fixed, ipm
+from slidebal.qp.types import Solution
+
+# Throughout: a vector is a (block,) array, one entry per member of the block; a list of k vectors
+# stands for one of fixed.py's (k, B) arrays, a list of lists for (k, l, B). n, m and M = m + 2n as
+# in fixed.py; ipm.Problem, ipm.Iterate and ipm.Residuals hold such lists (A, b, y and equality
+# empty, t, w, elastic and penalty None).
+
+
+def _sum(vectors):  # left to right
+    return reduce(jnp.add, vectors)
+
+
+def _dot(u, v):  # sum_k u_k v_k
+    return _sum([a * b for a, b in zip(u, v)])
+
+
+def _inf_norm(v):
+    return reduce(jnp.maximum, [jnp.abs(a) for a in v])
+
+
+def _matvec(P, x):  # P (k, n) lists, x (n,) -> (k,)
+    return [_dot(row, x) for row in P]
+
+
+def _stack_apply(G, x):  # C x (M,) = [G x; -x; x]
+    return _matvec(G, x) + [-a for a in x] + list(x)
+
+
+def _stack_transpose(G, v):  # C^T v (n,) = G^T v_G - v_lb + v_ub
+    m, n = len(G), len(G[0])
+    return [_sum([G[i][j] * v[i] for i in range(m)]) - v[m + j] + v[m + n + j] for j in range(n)]
+
+
+def _weights(pr: ipm.Problem, it: ipm.Iterate, delta):
+    """fixed._weights: (W, e) of (M,)."""
+    e = [p / (s + delta * z) for p, s, z in zip(pr.present, it.s, it.z)]
+    return [z * e_i for z, e_i in zip(it.z, e)], e
+
+
+def _factor(pr: ipm.Problem, W, delta):
+    """fixed._factor: _cholesky of H = P + G^T W_G G + diag(W_lb + W_ub + delta), whose lower
+    triangle H[j][k], k <= j, sums the rows' products one at a time, in row order."""
+    m, n = len(pr.G), len(pr.q)
+    WG = [[W[i] * g for g in row] for i, row in enumerate(pr.G)]
+    H = [[pr.P[j][k] + (W[m + j] + W[m + n + j] + delta) if k == j else pr.P[j][k] for k in range(j + 1)]
+         for j in range(n)]
+    for j in range(n):
+        for k in range(j + 1):
+            for i in range(m):
+                H[j][k] = H[j][k] + WG[i][j] * pr.G[i][k]
+    return fixed._cholesky(H)
+
+
+def _direction(pr: ipm.Problem, res: ipm.Residuals, factor, W, e, r_c) -> ipm.Iterate:
+    """fixed._direction without elastic rows: the Newton direction for the complementarity
+    targets s z + (z ds + s dz) = s z + r_c (M,)."""
+    Wr = [w * r + e_i * c for w, r, e_i, c in zip(W, res.primal, e, r_c)]
+    dx = fixed._substitute(factor, [-a - b for a, b in zip(res.dual, _stack_transpose(pr.G, Wr))])
+    C_dx = _stack_apply(pr.G, dx)
+    dz = [w * c + a for w, c, a in zip(W, C_dx, Wr)]
+    ds = [p * (-r - c) for p, r, c in zip(pr.present, res.primal, C_dx)]
+    return ipm.Iterate(dx, ds, dz, [], None, None)
+
+
+def _max_step(it: ipm.Iterate, d: ipm.Iterate):
+    """fixed._max_step: the largest alpha in [0, 1] keeping s + alpha ds and z + alpha dz >= 0."""
+    def ratio(v, dv):
+        negative = dv < 0
+        return jnp.where(negative, -v / jnp.where(negative, dv, -1.0), jnp.inf)
+
+    return jnp.minimum(1.0, reduce(jnp.minimum, [ratio(v, dv) for v, dv in zip(it.s + it.z, d.s + d.z)]))
+
+
+def _complementarity(it: ipm.Iterate):
+    return _dot(it.s, it.z)
+
+
+def _mehrotra_step(pr: ipm.Problem, pairs, it: ipm.Iterate, res: ipm.Residuals, delta):
+    """fixed._mehrotra_step: (next iterate, the direction taken)."""
+    W, e = _weights(pr, it, delta)
+    factor = _factor(pr, W, delta)
+    mu = _complementarity(it) / pairs
+    affine = _direction(pr, res, factor, W, e, [-s * z for s, z in zip(it.s, it.z)])
+    alpha = _max_step(it, affine)
+    mu_affine = _complementarity(ipm._axpy(alpha, affine, it)) / pairs
+    sigma_mu = jnp.clip(mu_affine / mu, 0.0, 1.0) ** 3 * mu
+    corrected = _direction(pr, res, factor, W, e,
+                           [p * (sigma_mu - s * z - ds * dz)
+                            for p, s, z, ds, dz in zip(pr.present, it.s, it.z, affine.s, affine.z)])
+    alpha = jnp.minimum(1.0, ipm._STEP_TO_BOUNDARY * _max_step(it, corrected))
+    return ipm._axpy(alpha, corrected, it), corrected
+
+
+def _step(pr: ipm.Problem, pairs, it: ipm.Iterate, tol, delta, norm_d, norm_q):
+    """One iteration of fixed._iterate's loop: (next iterate, whether the member moved to it,
+    the direction computed). The products P x, C x, C^T z serve both the residuals
+    (fixed._residuals) and the SOLVED test (fixed._solved); norm_d, norm_q are |d|_inf, |q|_inf."""
+    Px, Cx, CTz = _matvec(pr.P, it.x), _stack_apply(pr.G, it.x), _stack_transpose(pr.G, it.z)
+    res = ipm.Residuals(dual=[a + b + c for a, b, c in zip(Px, pr.q, CTz)],
+                        primal=[p * (a + s - d) for p, a, s, d in zip(pr.present, Cx, it.s, pr.d)],
+                        equality=[], elastic=None)
+    objective = _dot(it.x, [0.5 * a + b for a, b in zip(Px, pr.q)])
+    primal_scale = 1.0 + jnp.maximum(norm_d, _inf_norm([p * a for p, a in zip(pr.present, Cx)]))
+    dual_scale = 1.0 + jnp.maximum(jnp.maximum(norm_q, _inf_norm(Px)), _inf_norm(CTz))
+    solved = ((_inf_norm(res.primal) <= tol * primal_scale)
+              & (_inf_norm(res.dual) <= tol * dual_scale)
+              & (_complementarity(it) <= tol * (1.0 + jnp.abs(objective))))
+    new, direction = _mehrotra_step(pr, pairs, it, res, delta)
+    finite = reduce(jnp.logical_and, [jnp.isfinite(v) for v in jax.tree.leaves((new, direction))])
+    return new, ~solved & finite, direction
+
+
+def _load(ref):
+    """A block ref (k, ..., block) as nested lists of (block,) vectors, one load per entry."""
+    def entries(index):
+        if len(index) == len(ref.shape) - 1:
+            return ref[index + (slice(None),)]
+        return [entries(index + (i,)) for i in range(ref.shape[len(index)])]
+
+    return entries(())
+
+
+def _kernel(P_ref, q_ref, G_ref, d_ref, present_ref, pairs_ref, x_ref, s_ref, z_ref, iterations_ref, tol_ref,
+            delta_ref, x_out, s_out, z_out, taken_out, dx_out, dz_out):
+    """One block of `block` members: inputs P (n, n, block), q (n, block), G (m, n, block), d and
+    present (M, block), pairs (block,) (ipm._pair_count), the start x (n, block), s and z
+    (M, block), then iterations (int32), tol, delta, each (1,); outputs the last iterate's x, s, z,
+    the steps taken (block,) int32 and the last direction's x and z.
+
+    The loop carries the iterate and the steps taken. The problem data are loaded in the loop
+    body, where they are used, rather than held in registers across iterations; the direction,
+    which the loop never reads back, is stored to dx_out, dz_out in every iteration (zeros
+    before the first, as fixed._iterate starts from) instead of occupying registers in the carry."""
+    tol, delta = tol_ref[0], delta_ref[0]
+    norm_d, norm_q = _inf_norm(_load(d_ref)), _inf_norm(_load(q_ref))
+    pairs = pairs_ref[:]
+
+    def store(ref, vectors):
+        for i, v in enumerate(vectors):
+            ref[i, :] = v
+
+    def iteration(_, carry):
+        it, taken = carry
+        pr = ipm.Problem(P=_load(P_ref), q=_load(q_ref), G=_load(G_ref), d=_load(d_ref),
+                         present=_load(present_ref), A=[], b=[], penalty=None)
+        new, move, direction = _step(pr, pairs, it, tol, delta, norm_d, norm_q)
+        store(dx_out, direction.x)
+        store(dz_out, direction.z)
+        return jax.tree.map(lambda a, b: jnp.where(move, a, b), new, it), taken + move
+
+    start = ipm.Iterate(_load(x_ref), _load(s_ref), _load(z_ref), [], None, None)
+    zeros = jnp.zeros_like(pairs)
+    store(dx_out, [zeros] * len(start.x))
+    store(dz_out, [zeros] * len(start.z))
+    it, taken = jax.lax.fori_loop(0, iterations_ref[0], iteration, (start, jnp.zeros(pairs.shape, jnp.int32)))
+    store(x_out, it.x)
+    store(s_out, it.s)
+    store(z_out, it.z)
+    taken_out[:] = taken
+
+
+def _batch_block_spec(shape, block):  # (..., B) arrays in blocks (..., block) along the last axis
+    leading = (0,) * (len(shape) - 1)
+    return pl.BlockSpec(shape[:-1] + (block,), lambda b: leading + (b,))
+
+
+@dataclass(frozen=True)
+class _PallasLoop:
+    """fixed._iterate's signature and return, run as one pallas_call over blocks of `block`
+    members (the batch padded to a multiple of it with copies of its last member). Frozen, so
+    that fixed._solve_batch's jit, to which it is static, caches on (block, interpret)."""
+
+    block: int
+    interpret: bool
+
+    def __call__(self, pr: ipm.Problem, pairs, start: ipm.Iterate, iterations, tol, delta):
+        (n, M), B = (pr.q.shape[0], pr.d.shape[0]), pairs.shape[0]
+        padded = B + (-B % self.block)
+
+        def pad(a):
+            return jnp.pad(a, [(0, 0)] * (a.ndim - 1) + [(0, padded - B)], mode="edge")
+
+        batched = [pad(a) for a in (pr.P, pr.q, pr.G, pr.d, pr.present, pairs, start.x, start.s, start.z)]
+        scalars = [jnp.reshape(v, (1,)) for v in (iterations, tol, delta)]
+        dtype = pr.q.dtype
+        out_shape = [jax.ShapeDtypeStruct(shape, dtype) for shape in ((n, padded), (M, padded), (M, padded))]
+        out_shape += [jax.ShapeDtypeStruct((padded,), jnp.int32)]
+        out_shape += [jax.ShapeDtypeStruct(shape, dtype) for shape in ((n, padded), (M, padded))]
+        outputs = pl.pallas_call(
+            _kernel, grid=(padded // self.block,), out_shape=out_shape,
+            in_specs=[_batch_block_spec(a.shape, self.block) for a in batched]
+            + [pl.BlockSpec((1,), lambda b: (0,))] * len(scalars),
+            out_specs=[_batch_block_spec(o.shape, self.block) for o in out_shape],
+            # one member per thread (up to 32 warps); no dot products to pipeline
+            compiler_params=pltriton.CompilerParams(num_warps=min(32, max(1, self.block // 32)), num_stages=1),
+            interpret=self.interpret,
+        )(*batched, *scalars)
+        x, s, z, taken, dx, dz = [a[..., :B] for a in outputs]
+        return ipm.Iterate(x, s, z, start.y, None, None), taken, dx, dz
+
+
+def solve_qp_pallas(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None, regularization=None,
+                    elastic=False, penalty=1e4, warm_start=None, ruiz_passes=3, block=128,
+                    interpret=False) -> Solution:
+    """solve_qp_fixed (same arguments, options, semantics and Solution; the batch axis leads
+    every argument: P (B, n, n), q (B, n), G (B, m, n) with m >= 1, h (B, m), lb and ub (B, n))
+    with its iterations in one Pallas Triton kernel (module docstring), for a CUDA GPU.
+
+    block: members per program, a power of 2 (one per thread: block / 32 warps, at most 32); the
+    batch is padded to a multiple of it. interpret: run the kernel in Pallas's HLO interpreter
+    instead, on any backend (for tests on the CPU). Compile that program with XLA's fusion pass
+    off, compiler_options={"xla_disable_hlo_passes": "fusion"} on the outermost jax.jit: XLA:CPU's
+    fusion duplicates the unrolled kernel into hundreds of large fusions (minutes and more than
+    20 GB to compile at the controller shape), without it it compiles in about 30 s.
+    elastic=True runs fixed.py's XLA loop, not the kernel. Jit-able with elastic, ruiz_passes,
+    block and interpret static.
+    """
+    if block < 1 or block & (block - 1):
+        raise ValueError(f"block must be a power of 2, got {block}")
+    if jnp.shape(G)[-2] == 0:
+        raise ValueError("solve_qp_pallas needs at least one row of G")
+    loop = fixed._iterate if elastic else _PallasLoop(block, interpret)
+    return fixed._solve(loop, P, q, G, h, lb, ub, iterations, tol, tol_inf, regularization, elastic, penalty,
+                        warm_start, ruiz_passes)

@@ -1,0 +1,148 @@
+"""solve_qp_pallas: its kernel run by Pallas's interpreter on the CPU against solve_qp_fixed (the
+same iteration in XLA) and Clarabel, and its lowering to Triton (built here, compiled only on a
+GPU). The interpreted programs compile with XLA's fusion pass off: the kernel is some 15,000
+unrolled elementwise operations per iteration, which XLA:CPU's fusion duplicates into hundreds of
+large fusions (minutes and more than 20 GB to compile); without it they compile in about 30 s."""
+
+import jax
+import numpy as np
+import pytest
+
+from slidebal.qp import Status, bench, solve_qp_fixed, solve_qp_pallas, solve_reference
+from slidebal.qp.checks import objective
+from slidebal.qp.random_qp import controller_qps, random_qp
+
+pytestmark = pytest.mark.usefixtures("x64")
+
+NO_FUSION = {"xla_disable_hlo_passes": "fusion"}
+# iterations is an argument of every call, so that one program serves every count
+pallas = jax.jit(lambda P, q, G, h, lb, ub, iterations: solve_qp_pallas(
+    P, q, G, h, lb, ub, iterations=iterations, block=32, interpret=True), compiler_options=NO_FUSION)
+fixed = jax.jit(lambda P, q, G, h, lb, ub, iterations: solve_qp_fixed(
+    P, q, G, h, lb, ub, iterations=iterations), compiler_options=NO_FUSION)
+
+
+def _member(qp, i):
+    return type(qp)(*[None if a is None else np.asarray(a)[i] for a in qp])
+
+
+def _args(qp):
+    return qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub
+
+
+def _numpy(solution):
+    return jax.tree.map(np.asarray, solution)
+
+
+def _assert_same(a, b, tol):
+    np.testing.assert_array_equal(a.status, b.status)
+    np.testing.assert_array_equal(a.iterations, b.iterations)
+    for name in ("x", "z", "z_box"):
+        u, v = getattr(a, name), getattr(b, name)
+        assert np.all(np.abs(u - v) <= tol * (1.0 + np.abs(v))), (name, np.max(np.abs(u - v)))
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _on_cpu():  # the interpreter runs on the CPU even where a GPU is the default device
+    with jax.default_device(jax.devices("cpu")[0]):
+        yield
+
+
+@pytest.fixture(scope="module")
+def problems():
+    """60 controller QPs in float64 (two blocks of 32, the second padded): 20 as drawn, 10 with
+    q scaled up (several bounds active), 30 with about a quarter of the entries of h, lb and ub
+    infinite (those rows absent)."""
+    rng = np.random.default_rng(1)
+    qp = controller_qps(rng, 60)
+    index = np.arange(60)[:, None]
+    q = np.where((index >= 20) & (index < 30), 30.0, 1.0) * qp.q
+
+    def drop(v, sign):
+        return np.where((index >= 30) & (rng.random(v.shape) < 0.25), sign * np.inf, v)
+
+    return qp._replace(q=q, h=drop(qp.h, 1.0), lb=drop(qp.lb, -1.0), ub=drop(qp.ub, 1.0))
+
+
+@pytest.fixture(scope="module")
+def solved(problems):
+    return _numpy(pallas(*_args(problems), 15))
+
+
+def test_the_problems_have_absent_rows(problems):
+    for v in (problems.h, problems.lb, problems.ub):
+        assert 0.1 < np.mean(~np.isfinite(v[30:])) < 0.4 and np.all(np.isfinite(v[:30]))
+
+
+def test_agrees_with_solve_qp_fixed(problems, solved):
+    assert solved.x.dtype == np.float64 and solved.x.shape == (60, 12) and solved.z.shape == (60, 29)
+    assert np.all(solved.status == Status.SOLVED)
+    _assert_same(solved, _numpy(fixed(*_args(problems), 15)), 1e-6)
+
+
+def test_matches_clarabel_objective(problems, solved):
+    for i in range(len(problems.q)):
+        member = _member(problems, i)
+        f, f_ref = objective(member, solved.x[i]), objective(member, solve_reference(*member).x)
+        assert abs(f - f_ref) <= 1e-6 * max(1.0, abs(f_ref)), (i, f, f_ref)
+
+
+def test_traced_iteration_counts_agree_with_solve_qp_fixed(problems):
+    """Too few iterations: MAX_ITER with finite output; infeasible members (their last row
+    contradicts the first, where the first is present): PRIMAL_INFEASIBLE, from the last
+    direction; both without recompiling."""
+    capped = _numpy(pallas(*_args(problems), 2))
+    assert np.all(capped.status == Status.MAX_ITER) and np.all(np.isfinite(capped.x))
+    _assert_same(capped, _numpy(fixed(*_args(problems), 2)), 1e-6)
+    G = np.concatenate([problems.G[:, :-1], -problems.G[:, :1]], axis=1)
+    h = np.concatenate([problems.h[:, :-1], -problems.h[:, :1] - 1.0], axis=1)
+    infeasible = problems._replace(G=G, h=h)
+    solved = _numpy(pallas(*_args(infeasible), 30))
+    assert np.all(solved.status[np.isfinite(problems.h[:, 0])] == Status.PRIMAL_INFEASIBLE)
+    _assert_same(solved, _numpy(fixed(*_args(infeasible), 30)), 1e-6)
+
+
+def test_float32_agrees_with_solve_qp_fixed():
+    qp = random_qp(np.random.default_rng(2), n=4, m=6, batch=(40,))
+    args = [a.astype(np.float32) for a in _args(qp)]
+    solved, reference = _numpy(pallas(*args, 15)), _numpy(fixed(*args, 15))
+    assert solved.x.dtype == np.float32 and np.all(solved.status == Status.SOLVED)
+    np.testing.assert_array_equal(solved.status, reference.status)
+    np.testing.assert_allclose(solved.x, reference.x, rtol=1e-3, atol=1e-3)
+
+
+def test_elastic_mode_runs_solve_qp_fixed():  # the same jitted program: compiled once
+    qp = random_qp(np.random.default_rng(3), n=3, m=4, batch=(4,))
+    a, b = _numpy(solve_qp_pallas(*_args(qp), elastic=True)), _numpy(solve_qp_fixed(*_args(qp), elastic=True))
+    for u, v in zip(a, b):
+        np.testing.assert_array_equal(u, v)
+
+
+def test_rejects_what_the_kernel_cannot_run(problems):
+    with pytest.raises(ValueError, match="power of 2"):
+        solve_qp_pallas(*_args(problems), block=48, interpret=True)
+    with pytest.raises(ValueError, match="row of G"):
+        solve_qp_pallas(problems.P, problems.q, problems.G[:, :0], problems.h[:, :0], problems.lb, problems.ub)
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_the_benchmarks_solver_lowers_to_triton(dtype):
+    """Every operation of the kernel has a Triton lowering and loads and stores (block,)
+    vectors: the Triton module is built on any machine (compiling it needs a GPU)."""
+    qp = controller_qps(np.random.default_rng(0), 300, dtype)
+    solve = jax.jit(lambda qp: bench.SOLVERS["pallas"](qp, iterations=15))
+    try:
+        text = solve.trace(qp).lower(lowering_platforms=("cuda",)).as_text()
+    except RuntimeError as error:  # jaxlib after 0.10.2 compiles the module while lowering
+        if "Triton compilation handler" not in str(error):
+            raise
+        pytest.skip("this jaxlib compiles Triton modules while lowering, which needs a GPU")
+    assert text.count("__gpu$xla.gpu.triton") == 1
+
+
+@pytest.mark.skipif(jax.default_backend() != "gpu", reason="the kernel itself runs on a GPU")
+def test_the_benchmark_runs_the_pallas_solver():
+    with jax.default_device(jax.devices("gpu")[0]):
+        records = bench.main(["--solver", "pallas", "--iterations", "15", "--batches", "1000", "--dtypes", "float32",
+                              "--repeats", "1", "--reference-count", "0"])
+    assert records[0]["solver"] == "jax-pallas" and records[0]["converged_fraction"] > 0.99
