@@ -140,7 +140,29 @@ def test_the_benchmarks_solver_lowers_to_triton(dtype):
     assert text.count("__gpu$xla.gpu.triton") == 1
 
 
-@pytest.mark.skipif(jax.default_backend() != "gpu", reason="the kernel itself runs on a GPU")
+ON_GPU = pytest.mark.skipif(jax.default_backend() != "gpu", reason="the kernel itself runs on a GPU")
+
+
+@ON_GPU
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_the_compiled_kernel_agrees_with_solve_qp_fixed_on_the_gpu(dtype):
+    """Triton's arithmetic (FMA contraction, float32 division within 2 ulp) against XLA's on the
+    same GPU: the same statuses on nearly every member and, where both solved, the same
+    objective (1e-4 relative in float32, 1e-6 in float64, the solver's own test tolerances)."""
+    qp = controller_qps(np.random.default_rng(4), 5000, dtype)
+    with jax.default_device(jax.devices("gpu")[0]):
+        a = _numpy(jax.jit(lambda qp: solve_qp_pallas(*_args(qp), block=128))(qp))
+        b = _numpy(jax.jit(lambda qp: solve_qp_fixed(*_args(qp)))(qp))
+    both = (a.status == Status.SOLVED) & (b.status == Status.SOLVED)
+    assert np.mean(a.status == b.status) > 0.999 and np.mean(both) > 0.99
+    tol = 1e-4 if dtype == "float32" else 1e-6
+    for i in np.flatnonzero(both)[:500]:
+        member = _member(qp, i)
+        f, f_fixed = objective(member, a.x[i]), objective(member, b.x[i])
+        assert abs(f - f_fixed) <= tol * max(1.0, abs(f_fixed)), (i, f, f_fixed)
+
+
+@ON_GPU
 def test_the_benchmark_runs_the_pallas_solver():
     with jax.default_device(jax.devices("gpu")[0]):
         records = bench.main(["--solver", "pallas", "--iterations", "15", "--batches", "1000", "--dtypes", "float32",
