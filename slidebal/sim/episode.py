@@ -110,6 +110,8 @@ class Observation(NamedTuple):
     pelvis_z: jax.Array  # () [m]
     foot_tilt_cos: jax.Array  # () cos of the stance foot's tilt from flat
     ankle_z: jax.Array  # () [m] stance ankle height
+    ankle_xy: jax.Array  # (2,) [m] stance ankle's horizontal position
+    foot_heading: jax.Array  # (2,) horizontal part of the stance sole's forward axis (yaw)
     swing_min_z: jax.Array  # () [m] lowest point of the swing sole
     cop: jax.Array  # (2,) [m] centre of pressure of the floor's contact forces
 
@@ -130,15 +132,38 @@ class Tally(NamedTuple):
     slack_integral: jax.Array  # () integral of |slack|^2 dt [(m/s^2)^2 s]
     torque_integral: jax.Array  # () integral of |tau|^2 dt [N^2 m^2 s]
     max_joint_use: jax.Array  # () max |q - mid| / half range
+    max_foot_slip: jax.Array  # () [m] largest horizontal travel of the stance ankle from its start
+    max_foot_yaw: jax.Array  # () [rad] largest |yaw| of the stance foot from its start
+    ankle0: jax.Array  # (2,) [m] the stance ankle's start
+    heading0: jax.Array  # (2,) the stance sole's start heading
     com: jax.Array  # (3,) last COM [m]
     com_speed: jax.Array  # () [m/s] last horizontal COM speed
     com_error: jax.Array  # () [m] last horizontal COM error
 
 
-def start_tally(ctx: Context, com0) -> Tally:
-    z = jnp.zeros((), com0.dtype)
-    return Tally(jnp.array(False), jnp.full((), jnp.nan, com0.dtype), z, jnp.full((), jnp.inf, com0.dtype),
-                 jnp.full((), jnp.inf, com0.dtype), z, z, z, com0, z, jnp.linalg.norm(com0[:2] - ctx.y_set[:2]))
+def start_tally(ctx: Context, obs0: Observation) -> Tally:
+    """The accumulator before the first step, from the plant's initial observation."""
+    dtype = ctx.y_set.dtype
+    com0 = obs0.com.astype(dtype)
+    z, inf = jnp.zeros((), dtype), jnp.full((), jnp.inf, dtype)
+    return Tally(fell=jnp.array(False), fall_time=jnp.full((), jnp.nan, dtype), unsettled_until=z,
+                 min_fri_margin=inf, min_cop_margin=inf, slack_integral=z, torque_integral=z, max_joint_use=z,
+                 max_foot_slip=z, max_foot_yaw=z, ankle0=obs0.ankle_xy.astype(dtype),
+                 heading0=obs0.foot_heading.astype(dtype), com=com0, com_speed=z,
+                 com_error=jnp.linalg.norm(com0[:2] - ctx.y_set[:2]))
+
+
+def _in_foot_frame(point, obs: Observation):
+    """(2,) [m] a floor point in the stance foot's horizontal frame: origin at the ankle, x along
+    the sole's heading (the support polygon's frame, wherever the foot has slid or turned)."""
+    u = obs.foot_heading / jnp.linalg.norm(obs.foot_heading)
+    r = point - obs.ankle_xy
+    return jnp.stack([u[0] * r[0] + u[1] * r[1], u[0] * r[1] - u[1] * r[0]])
+
+
+def _yaw_between(u, v):
+    """() [rad] signed angle from the 2-vector u to v."""
+    return jnp.arctan2(u[0] * v[1] - u[1] * v[0], u[0] * v[0] + u[1] * v[1])
 
 
 def update(tally: Tally, ctx: Context, obs: Observation, info: StepInfo, q, t, dt, com_tolerance) -> Tally:
@@ -156,10 +181,16 @@ def update(tally: Tally, ctx: Context, obs: Observation, info: StepInfo, q, t, d
         fall_time=jnp.where(live & fell_now, t, tally.fall_time),
         unsettled_until=keep(jnp.where(error > com_tolerance, t, tally.unsettled_until), tally.unsettled_until),
         min_fri_margin=keep(jnp.minimum(tally.min_fri_margin, fri.margin(info.fri, ctx.polygon)), tally.min_fri_margin),
-        min_cop_margin=keep(jnp.minimum(tally.min_cop_margin, fri.margin(obs.cop, ctx.polygon)), tally.min_cop_margin),
+        min_cop_margin=keep(jnp.minimum(tally.min_cop_margin, fri.margin(_in_foot_frame(obs.cop, obs), ctx.polygon)),
+                            tally.min_cop_margin),
         slack_integral=keep(tally.slack_integral + dt * jnp.sum(info.slack[:2] ** 2), tally.slack_integral),
         torque_integral=keep(tally.torque_integral + dt * jnp.sum(info.tau**2), tally.torque_integral),
         max_joint_use=keep(jnp.maximum(tally.max_joint_use, jnp.max(jnp.abs(q - mid) / half)), tally.max_joint_use),
+        max_foot_slip=keep(jnp.maximum(tally.max_foot_slip, jnp.linalg.norm(obs.ankle_xy - tally.ankle0)),
+                           tally.max_foot_slip),
+        max_foot_yaw=keep(jnp.maximum(tally.max_foot_yaw, jnp.abs(_yaw_between(tally.heading0, obs.foot_heading))),
+                          tally.max_foot_yaw),
+        ankle0=tally.ankle0, heading0=tally.heading0,
         com=obs.com, com_speed=keep(speed, tally.com_speed), com_error=keep(error, tally.com_error),
     )
 
@@ -171,9 +202,10 @@ def metrics(tally: Tally, velocity_tolerance, com_tolerance, dt) -> dict:
         settle_time=jnp.where(success, tally.unsettled_until + dt, jnp.nan),
         min_fri_margin=tally.min_fri_margin, min_cop_margin=tally.min_cop_margin,
         slack_integral=tally.slack_integral, torque_integral=tally.torque_integral,
-        max_joint_use=tally.max_joint_use, final_com_error=tally.com_error,
+        max_joint_use=tally.max_joint_use, max_foot_slip=tally.max_foot_slip, max_foot_yaw=tally.max_foot_yaw,
+        final_com_error=tally.com_error,
     )
 
 
 METRICS = ("success", "fell", "fall_time", "settle_time", "min_fri_margin", "min_cop_margin",
-           "slack_integral", "torque_integral", "max_joint_use", "final_com_error")
+           "slack_integral", "torque_integral", "max_joint_use", "max_foot_slip", "max_foot_yaw", "final_com_error")

@@ -37,6 +37,8 @@ def observation(d, ids: Ids) -> Observation:
         pelvis_z=jnp.asarray(d.site_xpos[ids.pelvis, 2]),
         foot_tilt_cos=rot[ids.stance_sole, 2, 2],
         ankle_z=jnp.asarray(d.qpos[2]),
+        ankle_xy=jnp.asarray(d.qpos[:2]),
+        foot_heading=rot[ids.stance_sole, :2, 0],
         swing_min_z=sole_min_z(jnp.asarray(d.geom_xpos[ids.swing_sole]), rot[ids.swing_sole], jnp.asarray(ids.half)),
         cop=fri.cop_from_wrench(fz_safe, torque, origin),
     )

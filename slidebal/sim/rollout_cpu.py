@@ -59,7 +59,7 @@ def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), 
         mujoco.mj_forward(m, d)
         ids = observe.Ids.of(m)
         state = episode.sliding.initial_state(ctx.q0)
-        tally = episode.start_tally(ctx, jnp.asarray(d.subtree_com[1]))
+        tally = episode.start_tally(ctx, observe.observation(d, ids))
         dt = settings.sim_dt * settings.control_every
         n_control = int(round(settings.duration / dt))
         per_trace = max(1, settings.trace_every // settings.control_every)

@@ -81,7 +81,7 @@ def _program(settings: Settings, p: BipedParams, keep_trace: bool):
     def one(ctx):
         d0 = initial_data(mx, m, ctx.q0, ctx.cop0, p)
         obs0 = observe.observation(d0, ids)
-        carry = Carry(d0, episode.sliding.initial_state(ctx.q0), episode.start_tally(ctx, obs0.com.astype(dtype)))
+        carry = Carry(d0, episode.sliding.initial_state(ctx.q0), episode.start_tally(ctx, obs0))
 
         def inner(carry, k):
             return _control_step(mx, ids, ctx, carry, (k + 1) * dt, dt, settings)

@@ -1,0 +1,53 @@
+"""Episode metrics of the stance foot: slip and yaw against an independent reading of the plant's
+free joint, and the centre of pressure measured in the foot's own frame."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from slidebal import plant
+from slidebal.params import BipedParams
+from slidebal.sim import cell, episode, rollout_cpu
+from slidebal.simulator import Settings
+
+pytestmark = pytest.mark.usefixtures("x64")
+
+
+def _yaw(quat):  # [rad] heading of a (w, x, y, z) quaternion about the world z axis
+    w, x, y, z = quat
+    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def test_foot_slip_and_yaw_equal_the_free_joints_excursion():
+    """The lateral case's first 0.3 s on the cpu backend, sampled every plant step: the largest
+    travel of the free joint from its initial position and the largest change of its quaternion's
+    heading are the metrics, and the foot does move (soft contact), so the check has content."""
+    c = {k: v[0].item() for k, v in cell.defaults(1).items()} | dict(dx=0.0, dy=0.07)
+    settings = Settings(duration=0.3, trace_every=1)
+    p = dataclasses.replace(BipedParams(), timestep=settings.sim_dt)
+    metrics, trace = rollout_cpu.episode_cpu(c, settings, p, keep_trace=True)
+    context = rollout_cpu._jitted(p)[0]
+    ctx = jax.tree.map(lambda x: x[0], context({k: np.asarray([v]) for k, v in c.items()}))
+    start = np.asarray(plant.initial_qpos(ctx.q0, p, ctx.cop0))
+    slip = np.linalg.norm(trace.qpos[:, :2] - start[:2], axis=1).max()
+    yaw = np.abs(np.angle(np.exp(1j * (np.array([_yaw(q) for q in trace.qpos[:, 3:7]]) - _yaw(start[3:7]))))).max()
+    assert not metrics["fell"] and slip > 5e-4 and yaw > 1e-3
+    assert metrics["max_foot_slip"] == pytest.approx(slip, rel=1e-9, abs=1e-12)
+    assert metrics["max_foot_yaw"] == pytest.approx(yaw, rel=1e-6, abs=1e-9)
+
+
+def test_centre_of_pressure_is_read_in_the_foot_frame():
+    """A point given in the sole's frame comes back unchanged wherever the foot has slid or turned."""
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        yaw, ankle, local = rng.uniform(-np.pi, np.pi), rng.normal(size=2), rng.normal(size=2) * 0.1
+        heading = 0.9 * np.array([np.cos(yaw), np.sin(yaw)])  # a tilted sole: shorter horizontal part
+        rotation = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+        obs = episode.Observation(com=jnp.zeros(3), pelvis_z=0.0, foot_tilt_cos=1.0, ankle_z=0.0,
+                                  ankle_xy=jnp.asarray(ankle), foot_heading=jnp.asarray(heading), swing_min_z=1.0,
+                                  cop=jnp.zeros(2))
+        np.testing.assert_allclose(episode._in_foot_frame(jnp.asarray(ankle + rotation @ local), obs), local,
+                                   atol=1e-12)
