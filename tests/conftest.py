@@ -1,5 +1,6 @@
 """Shared fixtures."""
 
+import gc
 import os
 import pathlib
 import subprocess
@@ -29,6 +30,18 @@ controller = ["sliding", "static"]
 def _private_cache(tmp_path_factory, monkeypatch):
     """Measured rates (slidebal.progress) go to a temporary cache, not the user's."""
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path_factory.mktemp("cache")))
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _release_compiled_programs():
+    """Drop JAX's compiled programs after each test module. XLA:CPU maps memory for every
+    program it keeps (measured: ~2,700 maps for the Pallas interpreter's QP program, ~700 for
+    solve_qp_fixed's), and a process may hold 65,530 (vm.max_map_count): the whole suite in one
+    process crashed (SIGSEGV while writing a program to the compilation cache, 2026-12-16) once
+    it had compiled enough. Programs a later module needs come back from the persistent cache."""
+    yield
+    jax.clear_caches()
+    gc.collect()
 
 
 @pytest.fixture
