@@ -61,6 +61,24 @@ def affine(kin: Kinematics, mass, inertia) -> Affine:
     return Affine(jnp.stack([nx, ny, fz]), jnp.stack([nx0, ny0, fz0]))
 
 
+def yaw_moment(kin: Kinematics, mass, inertia):
+    """The floor's vertical moment on a static stance foot about the vertical through the foot's COM.
+
+    M_z = sum_i m_i ((x_i - x_f) ydd_i - (y_i - y_f) xdd_i) + Hdot_z,i over the links above the foot
+    (gravity is vertical and has no vertical moment). Affine in qddot: rows (n,) [N m / (rad/s^2)],
+    const () [N m]. mass, inertia as in `affine`.
+    """
+    m, r = mass[1:], kin.com[1:, :2] - kin.com[0, :2]  # (L-1,), (L-1, 2) [m] from the foot's COM
+    acc_jac, acc0 = kin.com_jac[1:, :2], kin.com_bias[1:, :2]  # (L-1, 2, n), (L-1, 2)
+    omega = jnp.einsum("lin,n->li", kin.ang_jac[1:], kin.qdot)
+    I = inertia[1:]
+    lever = jnp.stack([-r[:, 1], r[:, 0]], -1)  # (L-1, 2): M_z = sum m lever . a_xy
+    rows = jnp.einsum("l,lk,lkn->n", m, lever, acc_jac) + jnp.einsum("lj,ljn->n", I[:, 2], kin.ang_jac[1:])
+    const = (jnp.einsum("l,lk,lk->", m, lever, acc0) + jnp.einsum("lj,lj->", I[:, 2], kin.ang_bias[1:])
+             + jnp.sum(jnp.cross(omega, jnp.einsum("lij,lj->li", I, omega))[:, 2]))
+    return rows, const
+
+
 def point(aff: Affine, qddot):
     """(2,) [m] the FRI at joint accelerations qddot; and F_z [N]."""
     v = aff.rows @ qddot + aff.const

@@ -28,7 +28,7 @@ from slidebal.outputs import NAMES
 from slidebal.params import JOINTS, BipedParams
 from slidebal.plants import resolve_backend
 from slidebal.sim import cell
-from slidebal.sim.episode import METRICS
+from slidebal.sim.episode import METRICS, fall_cause_names
 from slidebal.simulator import Settings
 from slidebal.store import check_writable
 
@@ -203,7 +203,9 @@ def main(args: argparse.Namespace) -> int:
     (out / "README.md").write_text(_readme(case, getattr(args, "command_line", None), paths, notes))
     for note in notes:
         print(f"note: {note}")
-    columns = ["controller", "success", "fell", "fall_time", "settle_time", "min_fri_margin", "final_com_error"]
-    print(summary[columns].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    columns = ["controller", "success", "fell", "fall_time", "fall_cause", "settle_time", "min_fri_margin",
+               "final_com_error"]
+    shown = summary[columns].assign(fall_cause=summary["fall_cause"].map(fall_cause_names))
+    print(shown.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     print(f"wrote {out}")
     return 0

@@ -24,9 +24,9 @@ def steps():
         cd = mujoco.MjData(cm)
         rng = np.random.default_rng(0)
         out = []
-        for dx, dy in [(0.0, 0.0), (0.1, 0.03), (0.0, 0.07), (0.2, -0.03)]:
+        for dx, dy, mu in [(0.0, 0.0, 0.0), (0.1, 0.03, 0.3), (0.0, 0.07, 0.0), (0.2, -0.03, 0.05)]:
             c = cell.defaults(1)
-            c["dx"][:], c["dy"][:] = dx, dy
+            c["dx"][:], c["dy"][:], c["foot_friction"][:] = dx, dy, mu  # mu > 0: the foot's friction rows on
             ctx = jax.tree.map(lambda x: x[0], context(c))
             q = np.asarray(ctx.q0) + rng.normal(0, 0.02, 12)
             qdot = rng.normal(0, 0.3, 12)
@@ -66,6 +66,30 @@ def test_full_and_condensed_qp_agree_with_clarabel(steps):
             np.testing.assert_allclose(big.x[L.tau], tau, atol=1e-4 * (1 + np.abs(tau).max()))
             # The full form's slack and controller output obey eq. 15 and eq. 8.
             np.testing.assert_allclose(big.x[L.slack] + big.x[L.ycont], np.asarray(pr.yddot_des), atol=1e-6)
+
+
+def test_foot_friction_rows_bound_the_welded_foots_reaction(steps):
+    """With friction on, MuJoCo's reaction of the welded foot at the QP's qddot (cfrc_int) keeps
+    |F_x|, |F_y| <= mu F_z and |M_z| <= mu r F_z (M_z about the vertical through the foot's COM)."""
+    cm = model.controller_model(BipedParams())
+    binding = 0
+    with jax.enable_x64(True):
+        for ctx, pr, qp in steps:
+            mu, r = float(ctx.sliding.limits.friction), float(ctx.sliding.limits.grip_radius)
+            if mu <= 0:
+                continue
+            qddot = solve_reference(*_np(qp)).x
+            d = mujoco.MjData(cm)
+            d.qpos[:], d.qvel[:], d.qacc[:] = np.asarray(pr.q), np.asarray(pr.kin.qdot), qddot
+            mujoco.mj_inverse(cm, d)
+            mujoco.mj_rnePostConstraint(cm, d)
+            torque, force, origin = d.cfrc_int[1, :3], d.cfrc_int[1, 3:], d.subtree_com[1]
+            lever = origin - np.asarray(pr.kin.com[0])
+            mz = torque[2] + lever[0] * force[1] - lever[1] * force[0]
+            use = np.array([abs(force[0]), abs(force[1]), abs(mz) / r]) / (mu * force[2])  # <= 1
+            assert np.all(use <= 1 + 1e-6), use
+            binding += np.any(use > 1 - 1e-6)
+    assert binding  # the rows shape a solution, not just hold by chance
 
 
 def test_jax_solver_matches_clarabel_on_controller_qps(steps):

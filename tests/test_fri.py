@@ -95,6 +95,23 @@ def test_fri_is_the_cop_of_the_ground_reaction_on_a_static_foot(cmodel, chain, f
     assert abs(float(fz) - P.mass * G) > 1.0  # a dynamic state, not the static load
 
 
+@pytest.mark.parametrize("seed", SEEDS)
+def test_yaw_moment_is_the_ground_reactions_on_a_static_foot(cmodel, chain, seed):
+    """The same welded-foot reaction (cfrc_int): its vertical moment about the foot's COM line."""
+    q, qdot, qddot = random_state(seed)
+    d = mujoco.MjData(cmodel)
+    d.qpos[:], d.qvel[:], d.qacc[:] = q, qdot, qddot
+    mujoco.mj_inverse(cmodel, d)
+    mujoco.mj_rnePostConstraint(cmodel, d)
+    torque, force, origin = d.cfrc_int[1, :3], d.cfrc_int[1, 3:], d.subtree_com[1]
+    kin = kinematics.kinematics(chain, jnp.asarray(q), jnp.asarray(qdot))
+    rows, const = fri.yaw_moment(kin, chain.mass, dynamics.world_inertia(kin, chain.inertia))
+    foot = np.asarray(kin.com[0])
+    want = torque[2] + (origin - foot)[0] * force[1] - (origin - foot)[1] * force[0]  # moved to the foot's COM
+    np.testing.assert_allclose(float(rows @ jnp.asarray(qddot) + const), want, rtol=1e-10, atol=1e-9)
+    assert abs(want) > 1.0  # a state with a yaw moment to get right
+
+
 def test_cop_from_wrench_of_a_point_force():
     rng = np.random.default_rng(0)
     for _ in range(5):

@@ -51,3 +51,31 @@ def test_centre_of_pressure_is_read_in_the_foot_frame():
                                   cop=jnp.zeros(2))
         np.testing.assert_allclose(episode._in_foot_frame(jnp.asarray(ankle + rotation @ local), obs), local,
                                    atol=1e-12)
+
+
+def test_fall_cause_names_the_criteria_that_tripped_first():
+    """From a standing observation, each fall criterion alone sets its own bit of fall_cause; the
+    cause of the first fall stays when the next step trips another criterion; no fall leaves 0."""
+    p = BipedParams()
+    context = rollout_cpu._jitted(p)[0]
+    ctx = jax.tree.map(lambda x: x[0], context(cell.defaults(1)))
+    ankle_z = float(ctx.chain.body_pos[0, 2])
+    stand = episode.Observation(com=jnp.asarray(ctx.y_set[:3]), pelvis_z=ctx.pelvis_z0, foot_tilt_cos=1.0,
+                                ankle_z=ankle_z, ankle_xy=jnp.zeros(2), foot_heading=jnp.array([1.0, 0.0]),
+                                swing_min_z=0.1, cop=jnp.zeros(2))
+    falls = dict(trunk_low=dict(pelvis_z=0.5 * ctx.pelvis_z0), foot_rolled=dict(foot_tilt_cos=0.9),
+                 foot_lifted=dict(ankle_z=ankle_z + 0.02), swing_touched=dict(swing_min_z=0.0),
+                 not_finite=dict(com=jnp.full(3, jnp.nan)))
+    assert tuple(falls) == episode.FALL_CAUSES
+    info = episode.StepInfo(fri=jnp.zeros(2), yddot_des=jnp.zeros(12), ycont=jnp.zeros(12), slack=jnp.zeros(12),
+                            tau=jnp.zeros(12))
+    step = lambda tally, obs: episode.update(tally, ctx, obs, info, ctx.q0, 0.1, 0.002, 0.02)  # noqa: E731
+    tally = step(episode.start_tally(ctx, stand), stand)
+    assert not tally.fell and int(tally.fall_cause) == 0
+    for k, change in enumerate(falls.values()):
+        fallen = step(tally, stand._replace(**change))
+        assert fallen.fell and int(fallen.fall_cause) == 2**k
+        later = step(fallen, stand._replace(swing_min_z=0.0, pelvis_z=0.0))
+        assert int(later.fall_cause) == 2**k
+        assert episode.fall_cause_names(fallen.fall_cause) == episode.FALL_CAUSES[k]
+    assert episode.fall_cause_names(10) == "foot_rolled+swing_touched" and episode.fall_cause_names(0) == ""

@@ -7,14 +7,15 @@ Full form (paper section II.C), variables in this order:
 equalities: slack + ycont = yddot_des (eq. 15); ycont = Psi qddot + Psi_const (eq. 8, 12); link
 COM and angular accelerations = J qddot + Jdot qdot (eq. 8); tau = H qddot + C qdot + g (eq. 1).
 Inequalities: torque bounds on tau, joint-angle limits as bounds on qddot, the FRI inside the
-(shrunk) support polygon and F_z >= fz_min (eq. 16), optionally a friction pyramid on the stance
-foot. Cost: 1/2 sum w_s slack^2 + 1/2 sum w_tau tau^2 + 1/2 eps |qddot|^2.
+(shrunk) support polygon and F_z >= fz_min (eq. 16), optionally friction on the stance foot
+(beyond the paper: |F_x|, |F_y| <= mu F_z and the vertical moment |M_z| <= mu r F_z, so that the
+welded-foot model's foot neither slides nor turns). Cost: 1/2 sum w_s slack^2 + 1/2 sum w_tau tau^2 + 1/2 eps |qddot|^2.
 
 (The paper lists only wdot_x, wdot_y; with world-frame link inertias that are not diagonal the
 FRI needs all three components, so all three are variables here.)
 
 Every variable other than qddot is an affine function of qddot, so the condensed form has qddot
-alone: n variables, 2n torque rows + 5 FRI rows (+ 4 friction rows) and n two-sided bounds. The
+alone: n variables, 2n torque rows + 5 FRI rows + 6 friction rows (always-true when off) and n two-sided bounds. The
 controller solves the condensed form; a test shows with Clarabel that both give the same qddot
 and torques.
 """
@@ -42,7 +43,8 @@ class Limits(NamedTuple):
     polygon: jax.Array  # (4,) [m] x_min, x_max, y_min, y_max of the FRI region (already shrunk)
     horizon: jax.Array  # () [s] joint limits are kept over this look-ahead
     fz_min: jax.Array  # () [N] least vertical ground force
-    friction: jax.Array  # () friction coefficient of the pyramid; <= 0 switches it off
+    friction: jax.Array  # () friction coefficient mu of the foot's rows; <= 0 switches them off
+    grip_radius: jax.Array  # () [m] r of |M_z| <= mu r F_z, the foot's torsional friction arm
 
 
 class Weights(NamedTuple):
@@ -82,14 +84,14 @@ def _fri_rows(aff_rows, aff_const, lim: Limits):
     return rows, rhs
 
 
-def _friction_rows(f_rows, f_const, fz_rows, fz_const, mu):
-    """|F_x|, |F_y| <= mu F_z as 4 rows; mu <= 0 gives always-true rows (kept for a fixed shape)."""
-    on = mu > 0
-    rows = jnp.stack([f_rows[0] - mu * fz_rows, -f_rows[0] - mu * fz_rows,
-                      f_rows[1] - mu * fz_rows, -f_rows[1] - mu * fz_rows])
-    rhs = jnp.stack([mu * fz_const - f_const[0], mu * fz_const + f_const[0],
-                     mu * fz_const - f_const[1], mu * fz_const + f_const[1]])
-    return jnp.where(on, rows, 0.0), jnp.where(on, rhs, 1.0)
+def _friction_rows(w_rows, w_const, fz_rows, fz_const, lim: Limits):
+    """|F_x|, |F_y| <= mu F_z and |M_z| <= mu r F_z as 6 rows, from [F_x, F_y, M_z] = w_rows @ v +
+    w_const (3, m), (3,); mu <= 0 gives always-true rows (kept for a fixed shape)."""
+    mu = lim.friction
+    cap = jnp.stack([mu, mu, mu * lim.grip_radius])  # (3,) [-, -, m] bound of each / F_z
+    rows = jnp.concatenate([w_rows - cap[:, None] * fz_rows, -w_rows - cap[:, None] * fz_rows])
+    rhs = jnp.concatenate([cap * fz_const - w_const, cap * fz_const + w_const])
+    return jnp.where(mu > 0, rows, 0.0), jnp.where(mu > 0, rhs, 1.0)
 
 
 def _horizontal_force(pr: Problem):
@@ -100,7 +102,7 @@ def _horizontal_force(pr: Problem):
 
 
 def condensed(pr: Problem, lim: Limits, w: Weights) -> QP:
-    """The QP over qddot alone: n variables, 2n + 9 rows, n two-sided bounds."""
+    """The QP over qddot alone: n variables, 2n + 11 rows, n two-sided bounds."""
     n = pr.q.shape[0]
     Psi, H = pr.out.Psi, pr.dyn.H
     r = pr.yddot_des - pr.out.Psi_const  # slack = r - Psi qddot
@@ -109,7 +111,9 @@ def condensed(pr: Problem, lim: Limits, w: Weights) -> QP:
     aff = fri.affine(pr.kin, pr.mass, pr.dyn.inertia)
     fri_rows, fri_rhs = _fri_rows(aff.rows, aff.const, lim)
     f_rows, f_const = _horizontal_force(pr)
-    fr_rows, fr_rhs = _friction_rows(f_rows, f_const, aff.rows[2], aff.const[2], lim.friction)
+    mz_rows, mz_const = fri.yaw_moment(pr.kin, pr.mass, pr.dyn.inertia)
+    fr_rows, fr_rhs = _friction_rows(jnp.concatenate([f_rows, mz_rows[None]]), jnp.append(f_const, mz_const),
+                                     aff.rows[2], aff.const[2], lim)
     G = jnp.concatenate([H, -H, fri_rows, fr_rows])
     h = jnp.concatenate([lim.torque - pr.dyn.bias, lim.torque + pr.dyn.bias, fri_rhs, fr_rhs])
     lb, ub = _joint_bounds(pr, lim)
@@ -172,11 +176,11 @@ def full(pr: Problem, lim: Limits, w: Weights) -> QP:
                          pr.kin.ang_bias[1:].reshape(-1), pr.dyn.bias])
     # FRI (eq. 16) in the link accelerations: the same affine map, written in acc and wdot.
     fri_rows_acc, fri_const = _fri_in_link_accelerations(pr)
-    rows, rhs = _fri_rows(fri_rows_acc, fri_const, lim)
+    rows, rhs = _fri_rows(fri_rows_acc[:3], fri_const[:3], lim)
     f_rows = jnp.zeros((2, nv), dtype).at[:, L.acc].set(
         jnp.kron(pr.mass[1:][None, :], jnp.eye(3, dtype=dtype)[:2]))
-    fz_rows = fri_rows_acc[2]
-    fr_rows, fr_rhs = _friction_rows(f_rows, jnp.zeros(2, dtype), fz_rows, fri_const[2], lim.friction)
+    fr_rows, fr_rhs = _friction_rows(jnp.concatenate([f_rows, fri_rows_acc[3:]]),
+                                     jnp.append(jnp.zeros(2, dtype), fri_const[3]), fri_rows_acc[2], fri_const[2], lim)
     G = jnp.concatenate([rows, fr_rows])
     P = jnp.zeros(nv, dtype).at[L.slack].set(w.slack).at[L.tau].set(w.torque).at[L.qddot].set(w.regularization)
     big = jnp.full(nv, jnp.inf, dtype)
@@ -188,19 +192,19 @@ def full(pr: Problem, lim: Limits, w: Weights) -> QP:
 
 
 def _fri_in_link_accelerations(pr: Problem):
-    """[F_z FRI_x, F_z FRI_y, F_z] = rows @ x + const with x the full QP's variables (eq. 16)."""
+    """[F_z FRI_x, F_z FRI_y, F_z, M_z] = rows @ x + const with x the full QP's variables (eq. 16)."""
     n = pr.q.shape[0]
     L = full_layout(n, pr.out.y.shape[0], pr.mass.shape[0] - 1)
     dtype = pr.dyn.H.dtype
 
-    def value(acc, wdot):  # eq. 16's affine part, with the link accelerations as the unknowns
+    def value(acc, wdot):  # eq. 16's affine part and M_z's, with the link accelerations as the unknowns
         kin = pr.kin._replace(com_bias=jnp.concatenate([pr.kin.com_bias[:1], acc.reshape(-1, 3)]),
                                 ang_bias=jnp.concatenate([pr.kin.ang_bias[:1], wdot.reshape(-1, 3)]))
-        return fri.affine(kin, pr.mass, pr.dyn.inertia).const
+        return jnp.append(fri.affine(kin, pr.mass, pr.dyn.inertia).const, fri.yaw_moment(kin, pr.mass, pr.dyn.inertia)[1])
 
     acc0 = jnp.zeros(L.acc.stop - L.acc.start, dtype)
     w0 = jnp.zeros(L.wdot.stop - L.wdot.start, dtype)
     const = value(acc0, w0)
     d_acc, d_w = jax.jacfwd(value, argnums=(0, 1))(acc0, w0)
-    rows = jnp.zeros((3, L.tau.stop), dtype).at[:, L.acc].set(d_acc).at[:, L.wdot].set(d_w)
+    rows = jnp.zeros((4, L.tau.stop), dtype).at[:, L.acc].set(d_acc).at[:, L.wdot].set(d_w)
     return rows, const

@@ -46,6 +46,7 @@ PARAMETERS = (
     Parameter("torque_weight", 1e-4, "", "QP cost of joint torques", 0.0, 1e3),
     Parameter("polygon_margin", 0.01, "m", "the sliding controller's QP keeps the FRI this far inside the foot", 0.0, 0.04),
     Parameter("support_load", 0.068, "", "least vertical ground force the sliding controller's QP allows, / body weight", 0.0, 1.0),
+    Parameter("foot_friction", 0.0, "", "friction coefficient the sliding controller's QP keeps the stance foot's ground force within; 0 -> no such rows", 0.0, 2.0),
 )
 CHOICES = {p.name for p in PARAMETERS if p.choices}  # integer-coded parameters (index into the choices)
 
@@ -60,6 +61,7 @@ STATIC_OTHER_KD = 0.1 * STATIC_OTHER_KP
 # (with 10-20 % mass error the lateral case fell with the term on and recovered with it off).
 SLIDING_JOINTS = np.r_[0.0, 0.0, np.ones(10)]
 JOINT_HORIZON = 0.1  # [s] look-ahead of the joint-limit bounds
+GRIP_RADIUS = 0.03  # [m] torsional friction arm of the sole (its corners are 5-17 cm from its centre)
 
 
 def defaults(batch: int) -> dict[str, np.ndarray]:
@@ -92,7 +94,8 @@ def sliding_gains(cells: Mapping, p: BipedParams, dtype, joint_inertia) -> Slidi
     limits = Limits(
         torque=full(np.array([j.torque for j in p.joints])),
         q_min=full(np.array([j.range[0] for j in p.joints])), q_max=full(np.array([j.range[1] for j in p.joints])),
-        polygon=polygon, horizon=full(JOINT_HORIZON), fz_min=c["support_load"] * p.mass * GRAVITY, friction=full(0.0),
+        polygon=polygon, horizon=full(JOINT_HORIZON), fz_min=c["support_load"] * p.mass * GRAVITY, friction=c["foot_friction"],
+        grip_radius=full(GRIP_RADIUS),
     )
     slack = _rows(c["slack_weight_com"], _others(c["slack_weight_height"], c["slack_weight_body"],
                                                  c["slack_weight_swing"], c["slack_weight_swing"]))

@@ -33,6 +33,8 @@ TRUNK_DROP = 0.75  # fell when the pelvis is below this fraction of its nominal 
 FOOT_TILT = 0.1  # [rad] stance foot rotated off the floor by more than this: it rolled
 FOOT_LIFT = 0.01  # [m] stance ankle raised by more than this: the foot lifted
 SWING_TOUCH = 0.002  # [m] swing sole closer to the floor than this: a step
+# The metric fall_cause: the sum of 2^k over the criteria k that tripped at the fall (0: no fall).
+FALL_CAUSES = ("trunk_low", "foot_rolled", "foot_lifted", "swing_touched", "not_finite")
 
 
 class Context(NamedTuple):
@@ -126,6 +128,7 @@ class Tally(NamedTuple):
 
     fell: jax.Array  # () bool
     fall_time: jax.Array  # () [s], nan until a fall
+    fall_cause: jax.Array  # () int32 bits of FALL_CAUSES at the fall, 0 until one
     unsettled_until: jax.Array  # () [s] last time the COM was outside the tolerance
     min_fri_margin: jax.Array  # () [m]
     min_cop_margin: jax.Array  # () [m]
@@ -146,7 +149,8 @@ def start_tally(ctx: Context, obs0: Observation) -> Tally:
     dtype = ctx.y_set.dtype
     com0 = obs0.com.astype(dtype)
     z, inf = jnp.zeros((), dtype), jnp.full((), jnp.inf, dtype)
-    return Tally(fell=jnp.array(False), fall_time=jnp.full((), jnp.nan, dtype), unsettled_until=z,
+    return Tally(fell=jnp.array(False), fall_time=jnp.full((), jnp.nan, dtype), fall_cause=jnp.zeros((), jnp.int32),
+                 unsettled_until=z,
                  min_fri_margin=inf, min_cop_margin=inf, slack_integral=z, torque_integral=z, max_joint_use=z,
                  max_foot_slip=z, max_foot_yaw=z, ankle0=obs0.ankle_xy.astype(dtype),
                  heading0=obs0.foot_heading.astype(dtype), com=com0, com_speed=z,
@@ -168,9 +172,10 @@ def _yaw_between(u, v):
 
 def update(tally: Tally, ctx: Context, obs: Observation, info: StepInfo, q, t, dt, com_tolerance) -> Tally:
     lim = ctx.sliding.limits
-    fell_now = ((obs.pelvis_z < TRUNK_DROP * ctx.pelvis_z0) | (obs.foot_tilt_cos < jnp.cos(FOOT_TILT))
-                | (obs.ankle_z > ctx.chain.body_pos[0, 2] + FOOT_LIFT) | (obs.swing_min_z < SWING_TOUCH)
-                | ~jnp.all(jnp.isfinite(obs.com)))
+    causes = jnp.stack([obs.pelvis_z < TRUNK_DROP * ctx.pelvis_z0, obs.foot_tilt_cos < jnp.cos(FOOT_TILT),
+                        obs.ankle_z > ctx.chain.body_pos[0, 2] + FOOT_LIFT, obs.swing_min_z < SWING_TOUCH,
+                        ~jnp.all(jnp.isfinite(obs.com))])  # (5,) bool, in FALL_CAUSES order
+    fell_now = jnp.any(causes)
     live = ~tally.fell
     error = jnp.linalg.norm(obs.com[:2] - ctx.y_set[:2])
     speed = jnp.linalg.norm(obs.com[:2] - tally.com[:2]) / dt
@@ -179,6 +184,8 @@ def update(tally: Tally, ctx: Context, obs: Observation, info: StepInfo, q, t, d
     return Tally(
         fell=tally.fell | fell_now,
         fall_time=jnp.where(live & fell_now, t, tally.fall_time),
+        fall_cause=jnp.where(live & fell_now, jnp.sum(causes * 2 ** jnp.arange(len(FALL_CAUSES)), dtype=jnp.int32),
+                             tally.fall_cause),
         unsettled_until=keep(jnp.where(error > com_tolerance, t, tally.unsettled_until), tally.unsettled_until),
         min_fri_margin=keep(jnp.minimum(tally.min_fri_margin, fri.margin(info.fri, ctx.polygon)), tally.min_fri_margin),
         min_cop_margin=keep(jnp.minimum(tally.min_cop_margin, fri.margin(_in_foot_frame(obs.cop, obs), ctx.polygon)),
@@ -195,10 +202,15 @@ def update(tally: Tally, ctx: Context, obs: Observation, info: StepInfo, q, t, d
     )
 
 
+def fall_cause_names(code: int) -> str:
+    """'foot_rolled+swing_touched' for fall_cause 10; '' for 0."""
+    return "+".join(name for k, name in enumerate(FALL_CAUSES) if int(code) >> k & 1)
+
+
 def metrics(tally: Tally, velocity_tolerance, com_tolerance, dt) -> dict:
     success = (~tally.fell) & (tally.com_error < com_tolerance) & (tally.com_speed < velocity_tolerance)
     return dict(
-        success=success, fell=tally.fell, fall_time=tally.fall_time,
+        success=success, fell=tally.fell, fall_time=tally.fall_time, fall_cause=tally.fall_cause,
         settle_time=jnp.where(success, tally.unsettled_until + dt, jnp.nan),
         min_fri_margin=tally.min_fri_margin, min_cop_margin=tally.min_cop_margin,
         slack_integral=tally.slack_integral, torque_integral=tally.torque_integral,
@@ -207,5 +219,5 @@ def metrics(tally: Tally, velocity_tolerance, com_tolerance, dt) -> dict:
     )
 
 
-METRICS = ("success", "fell", "fall_time", "settle_time", "min_fri_margin", "min_cop_margin",
+METRICS = ("success", "fell", "fall_time", "fall_cause", "settle_time", "min_fri_margin", "min_cop_margin",
            "slack_integral", "torque_integral", "max_joint_use", "max_foot_slip", "max_foot_yaw", "final_com_error")
