@@ -35,14 +35,21 @@ class Affine(NamedTuple):
     const: jax.Array  # (3,) [N m], [N]
 
 
+def _angular_momentum_rate(kin: Kinematics, inertia):
+    """Hdot_i = I_i wdot_i + w_i x I_i w_i of the links above the stance foot, affine in qddot:
+    rows (L-1, 3, n), const (L-1, 3) [N m]."""
+    I = inertia[1:]
+    omega = jnp.einsum("lin,n->li", kin.ang_jac[1:], kin.qdot)
+    rows = jnp.einsum("lij,ljn->lin", I, kin.ang_jac[1:])
+    const = jnp.einsum("lij,lj->li", I, kin.ang_bias[1:]) + jnp.cross(omega, jnp.einsum("lij,lj->li", I, omega))
+    return rows, const
+
+
 def affine(kin: Kinematics, mass, inertia) -> Affine:
     """mass: (L,) [kg]; inertia: (L, 3, 3) about link COMs, world axes. Link 0 is the stance foot."""
     m, p = mass[1:], kin.com[1:]  # (L-1,), (L-1, 3) links above the stance foot
     acc_jac, acc0 = kin.com_jac[1:], kin.com_bias[1:]  # (L-1, 3, n), (L-1, 3)
-    omega = jnp.einsum("lin,n->li", kin.ang_jac[1:], kin.qdot)
-    I = inertia[1:]
-    hdot_jac = jnp.einsum("lij,ljn->lin", I, kin.ang_jac[1:])  # (L-1, 3, n)
-    hdot0 = jnp.einsum("lij,lj->li", I, kin.ang_bias[1:]) + jnp.cross(omega, jnp.einsum("lij,lj->li", I, omega))
+    hdot_jac, hdot0 = _angular_momentum_rate(kin, inertia)
     foot_weight = mass[0] * GRAVITY
 
     def moment_rows(k, sign):  # horizontal axis k (0 = x, 1 = y); sign of the Hdot term
@@ -70,12 +77,10 @@ def yaw_moment(kin: Kinematics, mass, inertia):
     """
     m, r = mass[1:], kin.com[1:, :2] - kin.com[0, :2]  # (L-1,), (L-1, 2) [m] from the foot's COM
     acc_jac, acc0 = kin.com_jac[1:, :2], kin.com_bias[1:, :2]  # (L-1, 2, n), (L-1, 2)
-    omega = jnp.einsum("lin,n->li", kin.ang_jac[1:], kin.qdot)
-    I = inertia[1:]
+    hdot_jac, hdot0 = _angular_momentum_rate(kin, inertia)
     lever = jnp.stack([-r[:, 1], r[:, 0]], -1)  # (L-1, 2): M_z = sum m lever . a_xy
-    rows = jnp.einsum("l,lk,lkn->n", m, lever, acc_jac) + jnp.einsum("lj,ljn->n", I[:, 2], kin.ang_jac[1:])
-    const = (jnp.einsum("l,lk,lk->", m, lever, acc0) + jnp.einsum("lj,lj->", I[:, 2], kin.ang_bias[1:])
-             + jnp.sum(jnp.cross(omega, jnp.einsum("lij,lj->li", I, omega))[:, 2]))
+    rows = jnp.einsum("l,lk,lkn->n", m, lever, acc_jac) + hdot_jac[:, 2].sum(0)
+    const = jnp.einsum("l,lk,lk->", m, lever, acc0) + hdot0[:, 2].sum()
     return rows, const
 
 

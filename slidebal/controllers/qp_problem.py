@@ -9,14 +9,15 @@ COM and angular accelerations = J qddot + Jdot qdot (eq. 8); tau = H qddot + C q
 Inequalities: torque bounds on tau, joint-angle limits as bounds on qddot, the FRI inside the
 (shrunk) support polygon and F_z >= fz_min (eq. 16), optionally friction on the stance foot
 (beyond the paper: |F_x|, |F_y| <= mu F_z and the vertical moment |M_z| <= mu r F_z, so that the
-welded-foot model's foot neither slides nor turns). Cost: 1/2 sum w_s slack^2 + 1/2 sum w_tau tau^2 + 1/2 eps |qddot|^2.
+welded-foot model's foot neither slides nor turns).
+Cost: 1/2 sum w_s slack^2 + 1/2 sum w_tau tau^2 + 1/2 eps |qddot|^2.
 
 (The paper lists only wdot_x, wdot_y; with world-frame link inertias that are not diagonal the
 FRI needs all three components, so all three are variables here.)
 
 Every variable other than qddot is an affine function of qddot, so the condensed form has qddot
-alone: n variables, 2n torque rows + 5 FRI rows + 6 friction rows (always-true when off) and n two-sided bounds. The
-controller solves the condensed form; a test shows with Clarabel that both give the same qddot
+alone: n variables, 2n torque rows + 5 FRI rows + 6 friction rows (always-true when off) and n
+two-sided bounds. The controller solves the condensed form; a test shows with Clarabel that both give the same qddot
 and torques.
 """
 
