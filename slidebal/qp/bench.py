@@ -112,12 +112,15 @@ def main(argv=None) -> list[dict]:
     parser.add_argument("--max-iter", type=int, default=None, help="solve_qp's max_iter (default: its own)")
     parser.add_argument("--iterations", type=int, default=None,
                         help="solve_qp_fixed's and solve_qp_pallas's iterations (default: theirs)")
+    parser.add_argument("--block", type=int, default=None, help="solve_qp_pallas's members per program (default: its own)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="append records as JSON lines to this path")
     args = parser.parse_args(argv)
     if (args.iterations if args.solver == "ipm" else args.max_iter) is not None:
         parser.error("--max-iter applies to --solver ipm, --iterations to --solver fixed and pallas")
-    given = {"max_iter": args.max_iter} if args.solver == "ipm" else {"iterations": args.iterations}
+    if args.block is not None and args.solver != "pallas":
+        parser.error("--block applies to --solver pallas")
+    given = {"max_iter": args.max_iter} if args.solver == "ipm" else {"iterations": args.iterations, "block": args.block}
     options = {name: value for name, value in given.items() if value is not None}
     records = run_bench(args.batches, args.dtypes, args.repeats, args.reference_count, args.seed, args.solver,
                         **options)
