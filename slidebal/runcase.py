@@ -147,6 +147,7 @@ def trace_table(trace: dict) -> pd.DataFrame:
     columns |= {f"com_{a}": trace["com"][:, i] for i, a in enumerate("xyz")}  # [m] plant COM
     columns |= {f"cop_{a}": trace["cop"][:, i] for i, a in enumerate("xy")}  # [m] plant centre of pressure
     columns |= {f"fri_{a}": trace["fri"][:, i] for i, a in enumerate("xy")}  # [m] controller's predicted FRI
+    columns["fz_model"] = trace["fz"]  # [N] the ground force on the welded foot that prediction divides by
     for field in ("yddot_des", "ycont", "slack", "y"):  # [m/s^2 | rad/s^2], y [m | rad]
         columns |= {f"{field}_{name}": trace[field][:, i] for i, name in enumerate(NAMES)}
     columns |= {f"tau_{j.name}": trace["tau"][:, i] for i, j in enumerate(JOINTS)}  # [N m]
@@ -204,7 +205,7 @@ def main(args: argparse.Namespace) -> int:
     for note in notes:
         print(f"note: {note}")
     columns = ["controller", "success", "fell", "fall_time", "fall_cause", "settle_time", "min_fri_margin",
-               "final_com_error"]
+               "min_model_fz", "final_com_error"]
     shown = summary[columns].assign(fall_cause=summary["fall_cause"].map(fall_cause_names))
     print(shown.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     print(f"wrote {out}")

@@ -39,6 +39,25 @@ def test_foot_slip_and_yaw_equal_the_free_joints_excursion():
     assert metrics["max_foot_yaw"] == pytest.approx(yaw, rel=1e-6, abs=1e-9)
 
 
+@pytest.mark.parametrize("controller", [0.0, 1.0])
+def test_model_ground_force_is_the_least_the_trace_holds(controller):
+    """min_model_fz is the least of the model's vertical ground force over the live steps of the
+    combined case (cpu, 0.06 s, every step traced); for the sliding controller (0) it is the QP's
+    floor F_z >= support_load * weight or above; the static one (1) falls at 0.044 s, and from the
+    fall on the metric no longer follows the trace."""
+    c = {k: v[0].item() for k, v in cell.defaults(1).items()} | dict(dx=0.2, dy=0.06, controller=controller)
+    settings = Settings(duration=0.06, trace_every=1)
+    p = dataclasses.replace(BipedParams(), timestep=settings.sim_dt)
+    metrics, trace = rollout_cpu.episode_cpu(c, settings, p, keep_trace=True)
+    live = trace.t <= (metrics["fall_time"] if metrics["fell"] else np.inf) + 1e-9
+    assert metrics["min_model_fz"] == pytest.approx(trace.fz[live].min(), rel=1e-12)
+    if controller == 0.0:
+        assert not metrics["fell"]
+        assert metrics["min_model_fz"] >= c["support_load"] * p.mass * cell.GRAVITY * (1 - 1e-6)
+    else:
+        assert metrics["fell"] and trace.fz[live].size < trace.fz.size
+
+
 def test_centre_of_pressure_is_read_in_the_foot_frame():
     """A point given in the sole's frame comes back unchanged wherever the foot has slid or turned."""
     rng = np.random.default_rng(0)
@@ -67,7 +86,7 @@ def test_fall_cause_names_the_criteria_that_tripped_first():
                  foot_lifted=dict(ankle_z=ankle_z + 0.02), swing_touched=dict(swing_min_z=0.0),
                  not_finite=dict(com=jnp.full(3, jnp.nan)))
     assert tuple(falls) == episode.FALL_CAUSES
-    info = episode.StepInfo(fri=jnp.zeros(2), yddot_des=jnp.zeros(12), ycont=jnp.zeros(12), slack=jnp.zeros(12),
+    info = episode.StepInfo(fri=jnp.zeros(2), fz=jnp.asarray(700.0), yddot_des=jnp.zeros(12), ycont=jnp.zeros(12), slack=jnp.zeros(12),
                             tau=jnp.zeros(12))
     step = lambda tally, obs: episode.update(tally, ctx, obs, info, ctx.q0, 0.1, 0.002, 0.02)  # noqa: E731
     tally = step(episode.start_tally(ctx, stand), stand)

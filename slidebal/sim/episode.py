@@ -87,6 +87,7 @@ def prepare(ctx: Context, kin, dyn, q):
 
 class StepInfo(NamedTuple):
     fri: jax.Array  # (2,) [m] FRI the controller's model predicts for its torques
+    fz: jax.Array  # () [N] vertical ground force on the welded foot the model predicts (FRI undefined at <= 0)
     yddot_des: jax.Array  # (12,)
     ycont: jax.Array  # (12,)
     slack: jax.Array  # (12,) zero for the static controller
@@ -100,9 +101,9 @@ def finish(ctx: Context, pr: Problem, qp, qddot, state: sliding.SlidingState, q,
     tau = jnp.where(ctx.use_static, tau_static, cmd.tau_plant)
     tau_model = jnp.where(ctx.use_static, tau_static, cmd.tau)
     qddot_model = jnp.linalg.solve(pr.dyn.H, tau_model - pr.dyn.bias)  # the model's prediction
-    fri_xy, _ = fri.point(fri.affine(pr.kin, ctx.chain.mass, pr.dyn.inertia), qddot_model)
+    fri_xy, fz = fri.point(fri.affine(pr.kin, ctx.chain.mass, pr.dyn.inertia), qddot_model)
     slack = jnp.where(ctx.use_static, 0.0, cmd.slack)
-    return tau, next_state, StepInfo(fri_xy, pr.yddot_des, cmd.ycont, slack, tau)
+    return tau, next_state, StepInfo(fri_xy, fz, pr.yddot_des, cmd.ycont, slack, tau)
 
 
 class Observation(NamedTuple):
@@ -131,6 +132,7 @@ class Tally(NamedTuple):
     fall_cause: jax.Array  # () int32 bits of FALL_CAUSES at the fall, 0 until one
     unsettled_until: jax.Array  # () [s] last time the COM was outside the tolerance
     min_fri_margin: jax.Array  # () [m]
+    min_model_fz: jax.Array  # () [N]
     min_cop_margin: jax.Array  # () [m]
     slack_integral: jax.Array  # () integral of |slack|^2 dt [(m/s^2)^2 s]
     torque_integral: jax.Array  # () integral of |tau|^2 dt [N^2 m^2 s]
@@ -151,7 +153,7 @@ def start_tally(ctx: Context, obs0: Observation) -> Tally:
     z, inf = jnp.zeros((), dtype), jnp.full((), jnp.inf, dtype)
     return Tally(fell=jnp.array(False), fall_time=jnp.full((), jnp.nan, dtype), fall_cause=jnp.zeros((), jnp.int32),
                  unsettled_until=z,
-                 min_fri_margin=inf, min_cop_margin=inf, slack_integral=z, torque_integral=z, max_joint_use=z,
+                 min_fri_margin=inf, min_model_fz=inf, min_cop_margin=inf, slack_integral=z, torque_integral=z, max_joint_use=z,
                  max_foot_slip=z, max_foot_yaw=z, ankle0=obs0.ankle_xy.astype(dtype),
                  heading0=obs0.foot_heading.astype(dtype), com=com0, com_speed=z,
                  com_error=jnp.linalg.norm(com0[:2] - ctx.y_set[:2]))
@@ -188,6 +190,7 @@ def update(tally: Tally, ctx: Context, obs: Observation, info: StepInfo, q, t, d
                              tally.fall_cause),
         unsettled_until=keep(jnp.where(error > com_tolerance, t, tally.unsettled_until), tally.unsettled_until),
         min_fri_margin=keep(jnp.minimum(tally.min_fri_margin, fri.margin(info.fri, ctx.polygon)), tally.min_fri_margin),
+        min_model_fz=keep(jnp.minimum(tally.min_model_fz, info.fz), tally.min_model_fz),
         min_cop_margin=keep(jnp.minimum(tally.min_cop_margin, fri.margin(_in_foot_frame(obs.cop, obs), ctx.polygon)),
                             tally.min_cop_margin),
         slack_integral=keep(tally.slack_integral + dt * jnp.sum(info.slack[:2] ** 2), tally.slack_integral),
@@ -212,12 +215,13 @@ def metrics(tally: Tally, velocity_tolerance, com_tolerance, dt) -> dict:
     return dict(
         success=success, fell=tally.fell, fall_time=tally.fall_time, fall_cause=tally.fall_cause,
         settle_time=jnp.where(success, tally.unsettled_until + dt, jnp.nan),
-        min_fri_margin=tally.min_fri_margin, min_cop_margin=tally.min_cop_margin,
+        min_fri_margin=tally.min_fri_margin, min_model_fz=tally.min_model_fz, min_cop_margin=tally.min_cop_margin,
         slack_integral=tally.slack_integral, torque_integral=tally.torque_integral,
         max_joint_use=tally.max_joint_use, max_foot_slip=tally.max_foot_slip, max_foot_yaw=tally.max_foot_yaw,
         final_com_error=tally.com_error,
     )
 
 
-METRICS = ("success", "fell", "fall_time", "fall_cause", "settle_time", "min_fri_margin", "min_cop_margin",
-           "slack_integral", "torque_integral", "max_joint_use", "max_foot_slip", "max_foot_yaw", "final_com_error")
+METRICS = ("success", "fell", "fall_time", "fall_cause", "settle_time", "min_fri_margin", "min_model_fz",
+           "min_cop_margin", "slack_integral", "torque_integral", "max_joint_use", "max_foot_slip", "max_foot_yaw",
+           "final_com_error")
