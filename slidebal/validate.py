@@ -1,6 +1,7 @@
 """`slidebal validate`: the jax backend's parts against the cpu reference, with a verdict per check.
 
-    qp          the JAX QP solver vs Clarabel on the controller's QPs at real episode states
+    qp          the JAX QP solver vs Clarabel on the controller's QPs at real episode states, float64
+                and float32 (the QP's data rounded to float32, solved in float32)
     kinematics  JAX kinematics + dynamics vs MuJoCo's C API (slidebal.capi) at random states, float64
     plant       up to PLANT_STEPS steps of the MJX plant vs C MuJoCo's mj_step from the same states
                 and torques, float32 and float64 (only when the backend resolves to jax)
@@ -32,7 +33,7 @@ from slidebal.qp.reference import solve_reference
 from slidebal.sim import cell
 from slidebal.simulator import Settings
 
-QP_TOLERANCE = 1e-4  # relative objective difference
+QP_TOLERANCE = {"float64": 1e-6, "float32": 1e-4}  # relative objective difference (tests/test_qp_solver.py's)
 KINEMATICS_TOLERANCE = 1e-8  # max |jax - C| per field, relative to max(1, max |C|) of the field
 COM_TOLERANCE_MM = 5.0  # [mm] COM trajectory deviation over the first COM_WINDOW
 COM_WINDOW = 1.0  # [s]
@@ -69,9 +70,9 @@ def _episode_states(cell_: dict, steps, settings: Settings):
     return [(q[k - 1], (q[k] - q[k - 1]) / settings.sim_dt) for k in steps]
 
 
-def check_qp(steps=QP_STEPS) -> Check:
-    """JAX `solve_qp` (float64) vs Clarabel on the sliding controller's QP at the initial posture (at
-    rest) and after each number of plant steps of a cpu episode."""
+def check_qp(dtype: str = "float64", steps=QP_STEPS) -> Check:
+    """JAX `solve_qp` in `dtype` vs Clarabel (float64) on the sliding controller's QP at the initial
+    posture (at rest) and after each number of plant steps of a cpu episode."""
     from slidebal.sim.rollout_cpu import _jitted
 
     settings = Settings()
@@ -83,7 +84,7 @@ def check_qp(steps=QP_STEPS) -> Check:
     with jax.enable_x64(True):
         context, prepare, *_ = _jitted(p)
         ctx = jax.tree.map(lambda x: x[0], context({k: np.asarray([v]) for k, v in cell_.items()}))
-        solve = jax.jit(lambda qp: solve_qp(*qp))
+        solve = jax.jit(lambda qp: solve_qp(*(None if a is None else a.astype(dtype) for a in qp)))
         q0 = np.asarray(ctx.q0)
         states = [(q0, np.zeros_like(q0)), *_episode_states(cell_, steps, settings)]
         for q, qdot in states:
@@ -92,15 +93,16 @@ def check_qp(steps=QP_STEPS) -> Check:
             qp = tuple(None if a is None else np.asarray(a) for a in qp)
             ours, ref = solve(qp), solve_reference(*qp)
             if int(ours.status) != Status.SOLVED or ref.status != Status.SOLVED:
-                return Check("qp", np.inf, QP_TOLERANCE, "rel", False,
-                             f"not solved: jax {Status(int(ours.status)).name}, clarabel {Status(int(ref.status)).name}")
+                return Check("qp", np.inf, QP_TOLERANCE[dtype], "rel", False,
+                             f"{dtype}, not solved: jax {Status(int(ours.status)).name}, "
+                             f"clarabel {Status(int(ref.status)).name}")
             f = lambda x: 0.5 * x @ qp[0] @ x + qp[1] @ x  # noqa: E731  the objective
-            x_ours = np.asarray(ours.x)
+            x_ours = np.asarray(ours.x, np.float64)
             objective_gaps.append(abs(f(x_ours) - f(ref.x)) / max(1.0, abs(f(ref.x))))
             x_gaps.append(np.max(np.abs(x_ours - ref.x)))
     worst = float(max(objective_gaps))
-    return Check("qp", worst, QP_TOLERANCE, "rel", worst <= QP_TOLERANCE,
-                 f"{len(states)} QPs (n = {len(qp[1])}) at rest and after {', '.join(map(str, steps))} plant steps; "
+    return Check("qp", worst, QP_TOLERANCE[dtype], "rel", worst <= QP_TOLERANCE[dtype],
+                 f"{dtype}, {len(states)} QPs (n = {len(qp[1])}) at rest and after {', '.join(map(str, steps))} plant steps; "
                  f"max |x_jax - x_clarabel| = {max(x_gaps):.2e}")
 
 
@@ -252,7 +254,7 @@ def print_table(checks: list[Check]) -> None:
 
 def main(args: argparse.Namespace) -> int:
     backend = resolve_backend(args.backend)
-    checks = [check_qp(), check_kinematics()]
+    checks = [check_qp("float64"), check_qp("float32"), check_kinematics()]
     if backend == "jax":
         checks += [check_plant("float32"), check_plant("float64")]
         duration = 0.1 if args.quick else COM_WINDOW  # [s]

@@ -9,8 +9,8 @@ from slidebal.sim import cell, rollout_cpu, rollout_jax
 from slidebal.sim.simulator import BipedSimulator
 from slidebal.simulator import Settings
 
-# 20 plant steps (MJX compiles slowly on CPUs), float64 as the reference. In float32 the JAX QP
-# solver's looser tolerance puts the two about 1 mm apart after 40 ms (see the closing notes).
+# 20 plant steps (MJX compiles slowly on CPUs), float64 as the reference. (In float32 the JAX QP
+# solver fails on the controller's QPs, so the two drift apart: docs/benchmarks.md.)
 SETTINGS = Settings(duration=0.04, trace_every=2, dtype="float64")
 
 

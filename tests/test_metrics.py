@@ -51,6 +51,7 @@ def test_model_ground_force_is_the_least_the_trace_holds(controller):
     metrics, trace = rollout_cpu.episode_cpu(c, settings, p, keep_trace=True)
     live = trace.t <= (metrics["fall_time"] if metrics["fell"] else np.inf) + 1e-9
     assert metrics["min_model_fz"] == pytest.approx(trace.fz[live].min(), rel=1e-12)
+    assert metrics["qp_unsolved"] == 0  # Clarabel solved every step's QP
     if controller == 0.0:
         assert not metrics["fell"]
         assert metrics["min_model_fz"] >= c["support_load"] * p.mass * cell.GRAVITY * (1 - 1e-6)
@@ -72,23 +73,33 @@ def test_centre_of_pressure_is_read_in_the_foot_frame():
                                    atol=1e-12)
 
 
-def test_fall_cause_names_the_criteria_that_tripped_first():
+@pytest.fixture(scope="module")
+def standing():
+    """(context of the default cell, an observation of the biped standing at its setpoint)."""
+    context = rollout_cpu._jitted(BipedParams())[0]
+    with jax.enable_x64(True):
+        ctx = jax.tree.map(lambda x: x[0], context(cell.defaults(1)))
+    stand = episode.Observation(com=jnp.asarray(ctx.y_set[:3]), pelvis_z=ctx.pelvis_z0, foot_tilt_cos=1.0,
+                                ankle_z=float(ctx.chain.body_pos[0, 2]), ankle_xy=jnp.zeros(2),
+                                foot_heading=jnp.array([1.0, 0.0]), swing_min_z=0.1, cop=jnp.zeros(2))
+    return ctx, stand
+
+
+def _info(qp_unsolved=False):
+    return episode.StepInfo(fri=jnp.zeros(2), fz=jnp.asarray(700.0), yddot_des=jnp.zeros(12), ycont=jnp.zeros(12),
+                            slack=jnp.zeros(12), tau=jnp.zeros(12), qp_unsolved=jnp.array(qp_unsolved))
+
+
+def test_fall_cause_names_the_criteria_that_tripped_first(standing):
     """From a standing observation, each fall criterion alone sets its own bit of fall_cause; the
     cause of the first fall stays when the next step trips another criterion; no fall leaves 0."""
-    p = BipedParams()
-    context = rollout_cpu._jitted(p)[0]
-    ctx = jax.tree.map(lambda x: x[0], context(cell.defaults(1)))
+    ctx, stand = standing
     ankle_z = float(ctx.chain.body_pos[0, 2])
-    stand = episode.Observation(com=jnp.asarray(ctx.y_set[:3]), pelvis_z=ctx.pelvis_z0, foot_tilt_cos=1.0,
-                                ankle_z=ankle_z, ankle_xy=jnp.zeros(2), foot_heading=jnp.array([1.0, 0.0]),
-                                swing_min_z=0.1, cop=jnp.zeros(2))
     falls = dict(trunk_low=dict(pelvis_z=0.5 * ctx.pelvis_z0), foot_rolled=dict(foot_tilt_cos=0.9),
                  foot_lifted=dict(ankle_z=ankle_z + 0.02), swing_touched=dict(swing_min_z=0.0),
                  not_finite=dict(com=jnp.full(3, jnp.nan)))
     assert tuple(falls) == episode.FALL_CAUSES
-    info = episode.StepInfo(fri=jnp.zeros(2), fz=jnp.asarray(700.0), yddot_des=jnp.zeros(12), ycont=jnp.zeros(12), slack=jnp.zeros(12),
-                            tau=jnp.zeros(12))
-    step = lambda tally, obs: episode.update(tally, ctx, obs, info, ctx.q0, 0.1, 0.002, 0.02)  # noqa: E731
+    step = lambda tally, obs: episode.update(tally, ctx, obs, _info(), ctx.q0, 0.1, 0.002, 0.02)  # noqa: E731
     tally = step(episode.start_tally(ctx, stand), stand)
     assert not tally.fell and int(tally.fall_cause) == 0
     for k, change in enumerate(falls.values()):
@@ -98,3 +109,16 @@ def test_fall_cause_names_the_criteria_that_tripped_first():
         assert int(later.fall_cause) == 2**k
         assert episode.fall_cause_names(fallen.fall_cause) == episode.FALL_CAUSES[k]
     assert episode.fall_cause_names(10) == "foot_rolled+swing_touched" and episode.fall_cause_names(0) == ""
+
+
+def test_qp_unsolved_counts_the_live_steps_on_unsolved_qps(standing):
+    """Three steps on unsolved QPs and one solved count 3; the step that falls counts, later ones not."""
+    ctx, stand = standing
+    step = lambda tally, unsolved, obs=stand: episode.update(  # noqa: E731
+        tally, ctx, obs, _info(unsolved), ctx.q0, 0.1, 0.002, 0.02)
+    tally = episode.start_tally(ctx, stand)
+    for unsolved in (True, False, True, True):
+        tally = step(tally, unsolved)
+    assert int(tally.qp_unsolved) == 3
+    fallen = step(tally, True, stand._replace(pelvis_z=0.0))
+    assert fallen.fell and int(fallen.qp_unsolved) == 4 and int(step(fallen, True).qp_unsolved) == 4

@@ -4,7 +4,7 @@ A control step is split around the QP solve so that the jax backend can call the
 solver and the cpu backend Clarabel with the same arithmetic on either side:
 
     prepare(ctx, kin, dyn, q)                   -> Problem, condensed QP
-    finish(ctx, problem, qp, qddot, state, q, qdot) -> torques, controller state, step info
+    finish(ctx, problem, qp, qddot, solved, state, q, qdot) -> torques, controller state, step info
 
 Metrics are a running accumulator (`Tally`) updated from a per-step `Observation` of the plant.
 """
@@ -92,9 +92,11 @@ class StepInfo(NamedTuple):
     ycont: jax.Array  # (12,)
     slack: jax.Array  # (12,) zero for the static controller
     tau: jax.Array  # (n,) [N m] to the plant
+    qp_unsolved: jax.Array  # () bool: the sliding controller acted on a QP iterate its solver did not call solved
 
 
-def finish(ctx: Context, pr: Problem, qp, qddot, state: sliding.SlidingState, q, qdot, dt):
+def finish(ctx: Context, pr: Problem, qp, qddot, solved, state: sliding.SlidingState, q, qdot, dt):
+    """solved: () bool, whether the QP solver reported qddot solved."""
     cmd, next_state = sliding.finish(pr, qp, qddot, state, q, qdot, ctx.sliding, dt)
     tau_static = static_jacobian.torques(pr.out, pr.dyn, ctx.chain.mass, ctx.y_set, ctx.static,
                                          ctx.polygon, ctx.sliding.limits.torque)
@@ -103,7 +105,7 @@ def finish(ctx: Context, pr: Problem, qp, qddot, state: sliding.SlidingState, q,
     qddot_model = jnp.linalg.solve(pr.dyn.H, tau_model - pr.dyn.bias)  # the model's prediction
     fri_xy, fz = fri.point(fri.affine(pr.kin, ctx.chain.mass, pr.dyn.inertia), qddot_model)
     slack = jnp.where(ctx.use_static, 0.0, cmd.slack)
-    return tau, next_state, StepInfo(fri_xy, fz, pr.yddot_des, cmd.ycont, slack, tau)
+    return tau, next_state, StepInfo(fri_xy, fz, pr.yddot_des, cmd.ycont, slack, tau, ~ctx.use_static & ~solved)
 
 
 class Observation(NamedTuple):
@@ -133,6 +135,7 @@ class Tally(NamedTuple):
     unsettled_until: jax.Array  # () [s] last time the COM was outside the tolerance
     min_fri_margin: jax.Array  # () [m]
     min_model_fz: jax.Array  # () [N]
+    qp_unsolved: jax.Array  # () int32 control steps
     min_cop_margin: jax.Array  # () [m]
     slack_integral: jax.Array  # () integral of |slack|^2 dt [(m/s^2)^2 s]
     torque_integral: jax.Array  # () integral of |tau|^2 dt [N^2 m^2 s]
@@ -153,7 +156,7 @@ def start_tally(ctx: Context, obs0: Observation) -> Tally:
     z, inf = jnp.zeros((), dtype), jnp.full((), jnp.inf, dtype)
     return Tally(fell=jnp.array(False), fall_time=jnp.full((), jnp.nan, dtype), fall_cause=jnp.zeros((), jnp.int32),
                  unsettled_until=z,
-                 min_fri_margin=inf, min_model_fz=inf, min_cop_margin=inf, slack_integral=z, torque_integral=z, max_joint_use=z,
+                 min_fri_margin=inf, min_model_fz=inf, qp_unsolved=jnp.zeros((), jnp.int32), min_cop_margin=inf, slack_integral=z, torque_integral=z, max_joint_use=z,
                  max_foot_slip=z, max_foot_yaw=z, ankle0=obs0.ankle_xy.astype(dtype),
                  heading0=obs0.foot_heading.astype(dtype), com=com0, com_speed=z,
                  com_error=jnp.linalg.norm(com0[:2] - ctx.y_set[:2]))
@@ -191,6 +194,7 @@ def update(tally: Tally, ctx: Context, obs: Observation, info: StepInfo, q, t, d
         unsettled_until=keep(jnp.where(error > com_tolerance, t, tally.unsettled_until), tally.unsettled_until),
         min_fri_margin=keep(jnp.minimum(tally.min_fri_margin, fri.margin(info.fri, ctx.polygon)), tally.min_fri_margin),
         min_model_fz=keep(jnp.minimum(tally.min_model_fz, info.fz), tally.min_model_fz),
+        qp_unsolved=tally.qp_unsolved + (live & info.qp_unsolved).astype(jnp.int32),
         min_cop_margin=keep(jnp.minimum(tally.min_cop_margin, fri.margin(_in_foot_frame(obs.cop, obs), ctx.polygon)),
                             tally.min_cop_margin),
         slack_integral=keep(tally.slack_integral + dt * jnp.sum(info.slack[:2] ** 2), tally.slack_integral),
@@ -215,7 +219,8 @@ def metrics(tally: Tally, velocity_tolerance, com_tolerance, dt) -> dict:
     return dict(
         success=success, fell=tally.fell, fall_time=tally.fall_time, fall_cause=tally.fall_cause,
         settle_time=jnp.where(success, tally.unsettled_until + dt, jnp.nan),
-        min_fri_margin=tally.min_fri_margin, min_model_fz=tally.min_model_fz, min_cop_margin=tally.min_cop_margin,
+        min_fri_margin=tally.min_fri_margin, min_model_fz=tally.min_model_fz,
+        qp_unsolved=tally.qp_unsolved, min_cop_margin=tally.min_cop_margin,
         slack_integral=tally.slack_integral, torque_integral=tally.torque_integral,
         max_joint_use=tally.max_joint_use, max_foot_slip=tally.max_foot_slip, max_foot_yaw=tally.max_foot_yaw,
         final_com_error=tally.com_error,
@@ -223,5 +228,5 @@ def metrics(tally: Tally, velocity_tolerance, com_tolerance, dt) -> dict:
 
 
 METRICS = ("success", "fell", "fall_time", "fall_cause", "settle_time", "min_fri_margin", "min_model_fz",
-           "min_cop_margin", "slack_integral", "torque_integral", "max_joint_use", "max_foot_slip", "max_foot_yaw",
+           "qp_unsolved", "min_cop_margin", "slack_integral", "torque_integral", "max_joint_use", "max_foot_slip", "max_foot_yaw",
            "final_com_error")

@@ -40,9 +40,12 @@ def _jitted(p: BipedParams):
 
 
 def _solve(qp, elastic):
-    """Clarabel; where the hard constraints are infeasible, the JAX solver's elastic mode."""
+    """(x, solved): Clarabel's; where the hard constraints are infeasible, the JAX solver's elastic mode's."""
     sol = solve_reference(*(None if a is None else np.asarray(a) for a in qp))
-    return np.asarray(sol.x if sol.status == Status.SOLVED else elastic(qp).x)
+    if sol.status == Status.SOLVED:
+        return np.asarray(sol.x), True
+    relaxed = elastic(qp)
+    return np.asarray(relaxed.x), bool(relaxed.converged)
 
 
 def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), keep_trace: bool = False):
@@ -69,8 +72,8 @@ def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), 
             q, qdot = (np.asarray(x) for x in joints(d.qpos, d.qvel))
             kin, dyn = capi.evaluate(cm, cd, q, qdot)
             pr, qp = prepare(ctx, kin, dyn, q)
-            x = _solve(qp, elastic)
-            tau, state, info = finish(ctx, pr, qp, x, state, q, qdot, dt)
+            x, solved = _solve(qp, elastic)
+            tau, state, info = finish(ctx, pr, qp, x, solved, state, q, qdot, dt)
             d.ctrl[:] = np.asarray(tau)
             for _ in range(settings.control_every):
                 mujoco.mj_step(m, d)

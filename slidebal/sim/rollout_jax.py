@@ -59,7 +59,7 @@ def _control_step(mx, ids: observe.Ids, ctx, carry: Carry, t, dt, settings: Sett
     kin, dyn = episode.quantities(ctx, q, qdot)
     pr, qp = episode.prepare(ctx, kin, dyn, q)
     sol = solve_qp(*qp, **episode.QP_OPTIONS)
-    tau, state, info = episode.finish(ctx, pr, qp, sol.x, carry.state, q, qdot, dt)
+    tau, state, info = episode.finish(ctx, pr, qp, sol.x, sol.converged, carry.state, q, qdot, dt)
     for _ in range(settings.control_every):
         d = plant.step(mx, d, tau.astype(d.ctrl.dtype))
     obs = observe.observation(d, ids)
