@@ -30,7 +30,7 @@ from slidebal.params import JOINTS, BipedParams
 from slidebal.plants import resolve_backend
 from slidebal.qp import Status, solve_qp
 from slidebal.qp.reference import solve_reference
-from slidebal.sim import cell
+from slidebal.sim import cell, episode
 from slidebal.simulator import Settings
 
 QP_TOLERANCE = {"float64": 1e-6, "float32": 1e-4}  # relative objective difference (tests/test_qp_solver.py's)
@@ -71,8 +71,9 @@ def _episode_states(cell_: dict, steps, settings: Settings):
 
 
 def check_qp(dtype: str = "float64", steps=QP_STEPS) -> Check:
-    """JAX `solve_qp` in `dtype` vs Clarabel (float64) on the sliding controller's QP at the initial
-    posture (at rest) and after each number of plant steps of a cpu episode."""
+    """JAX `solve_qp` in `dtype`, with the controller's options (episode.QP_OPTIONS), vs Clarabel
+    (float64) on the sliding controller's QP at the initial posture (at rest) and after each
+    number of plant steps of a cpu episode."""
     from slidebal.sim.rollout_cpu import _jitted
 
     settings = Settings()
@@ -84,7 +85,8 @@ def check_qp(dtype: str = "float64", steps=QP_STEPS) -> Check:
     with jax.enable_x64(True):
         context, prepare, *_ = _jitted(p)
         ctx = jax.tree.map(lambda x: x[0], context({k: np.asarray([v]) for k, v in cell_.items()}))
-        solve = jax.jit(lambda qp: solve_qp(*(None if a is None else a.astype(dtype) for a in qp)))
+        solve = jax.jit(lambda qp: solve_qp(*(None if a is None else a.astype(dtype) for a in qp),
+                                            **episode.QP_OPTIONS))
         q0 = np.asarray(ctx.q0)
         states = [(q0, np.zeros_like(q0)), *_episode_states(cell_, steps, settings)]
         for q, qdot in states:

@@ -9,9 +9,10 @@ import slidebal  # noqa: F401
 from slidebal import capi, fri, model
 from slidebal.controllers import qp_problem, static_jacobian
 from slidebal.params import BipedParams
-from slidebal.qp import solve_qp, solve_reference
+from slidebal.qp import QP, solve_qp, solve_reference
 from slidebal.qp.types import Status
 from slidebal.sim import cell, episode, rollout_cpu
+from slidebal.simulator import Settings
 
 
 @pytest.fixture(scope="module")
@@ -100,6 +101,36 @@ def test_jax_solver_matches_clarabel_on_controller_qps(steps):
             assert bool(sol.converged)
             obj = lambda x: 0.5 * x @ np.asarray(qp.P) @ x + np.asarray(qp.q) @ x  # noqa: E731
             assert abs(obj(np.asarray(sol.x)) - obj(ref.x)) <= 1e-6 * (1 + abs(obj(ref.x)))
+
+
+@pytest.fixture(scope="module")
+def episode_qps():
+    """The condensed QPs of two cpu episodes (lateral, 0.1 s; combined until its fall at 0.086 s),
+    as the controller built them, stacked: QP of (B, ...) float64 arrays."""
+    seen, solve = [], rollout_cpu._solve
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(rollout_cpu, "_solve", lambda qp, elastic: seen.append(_np(qp)) or solve(qp, elastic))
+        for dx, dy in [(0.0, 0.07), (0.2, 0.06)]:
+            c = {k: v[0].item() for k, v in cell.defaults(1).items()} | dict(dx=dx, dy=dy)
+            rollout_cpu.episode_cpu(c, Settings(duration=0.1))
+    return QP(*[None if seen[0][k] is None else np.stack([qp[k] for qp in seen]) for k in range(8)])
+
+
+@pytest.mark.parametrize("dtype, tol, solved_share", [("float64", 1e-6, 1.0), ("float32", 1e-4, 0.9)])
+def test_controller_options_solve_the_episodes_qps(episode_qps, dtype, tol, solved_share):
+    """With episode.QP_OPTIONS, the batched JAX solver in `dtype` (the data rounded to it) solves the
+    QPs an episode really poses, and where it reports solved its objective is Clarabel's to `tol`
+    (these QPs are worse conditioned than random ones: with the solver's default scaling float32
+    solved almost none of them)."""
+    with jax.enable_x64(True):
+        qp = QP(*[None if a is None else a.astype(dtype) for a in episode_qps])
+        sol = jax.tree.map(np.asarray, jax.jit(lambda qp: solve_qp(*qp, **episode.QP_OPTIONS))(qp))
+    assert np.mean(sol.status == Status.SOLVED) >= solved_share, np.bincount(sol.status)
+    for i in np.flatnonzero(sol.status == Status.SOLVED):
+        member = [None if a is None else a[i] for a in episode_qps]
+        ref = solve_reference(*member)
+        obj = lambda x: 0.5 * x @ member[0] @ x + member[1] @ x  # noqa: E731
+        assert abs(obj(sol.x[i].astype(np.float64)) - obj(ref.x)) <= tol * (1 + abs(obj(ref.x))), (i, dtype)
 
 
 def test_qp_solution_keeps_fri_inside_the_shrunk_polygon(steps):

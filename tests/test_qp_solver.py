@@ -159,6 +159,15 @@ def test_shared_blocks_broadcast_over_the_batch(x64, problems):
         np.testing.assert_allclose(shared.x[i], single.x, rtol=1e-9, atol=1e-9)
 
 
+def test_unscaled_solves_give_the_same_solutions(x64, problems, solved64):
+    """Equilibration (Ruiz columns, cost scale) changes the path, not the answer: without it the
+    statuses are the same and solved members' x agree to the tolerance's scale."""
+    bare = jax.tree.map(np.asarray, solve_qp(*problems[1], ruiz_passes=0, scale_cost=False))
+    np.testing.assert_array_equal(bare.status, solved64.status)
+    solved = solved64.status == Status.SOLVED
+    np.testing.assert_allclose(bare.x[solved], solved64.x[solved], atol=1e-5 * (1 + np.abs(solved64.x).max()))
+
+
 def test_iteration_cap_gives_max_iter_with_finite_output(x64, problems):
     capped = solve_qp(*problems[1], max_iter=2)
     assert np.all(np.asarray(capped.status) == Status.MAX_ITER)

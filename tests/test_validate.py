@@ -13,8 +13,6 @@ def test_qp_check_passes():
     assert check.passed, check
 
 
-@pytest.mark.xfail(strict=True, reason="the float32 solver hits NUMERICAL_ERROR on the controller's QPs "
-                                       "(docs/benchmarks.md, 'The controller's own QPs')")
 def test_float32_qp_check_passes():
     check = validate.check_qp("float32", steps=(10,))
     assert check.passed, check

@@ -264,13 +264,14 @@ def _iterate(pr: ipm.Problem, pairs, start: ipm.Iterate, iterations, tol, delta)
     return jax.lax.fori_loop(0, iterations, iteration, carry)
 
 
-@partial(jax.jit, static_argnames=("elastic", "ruiz_passes", "loop"))
-def _solve_batch(qp: QP, warm_x, warm_z, iterations, tol, tol_inf, delta, penalty, elastic, ruiz_passes, loop):
+@partial(jax.jit, static_argnames=("elastic", "ruiz_passes", "scale_cost", "loop"))
+def _solve_batch(qp: QP, warm_x, warm_z, iterations, tol, tol_inf, delta, penalty, elastic, ruiz_passes, scale_cost,
+                 loop):
     """qp: batch-first arrays with A (B, 0, n), b (B, 0). The scaling is ipm.py's, done on the
     batch-first data; the scaled problem is then moved to batch-last for the iterations, which
     `loop` runs (_iterate's signature and return; hashable, it is static)."""
     m = qp.G.shape[1]
-    scaled, sc = jax.vmap(lambda qp: equilibrate(qp, ruiz_passes))(qp)
+    scaled, sc = jax.vmap(lambda qp: equilibrate(qp, ruiz_passes, scale_cost))(qp)
     scaled, sc = jax.tree.map(_batch_last, (scaled, sc))
     d = jnp.concatenate([scaled.h, -scaled.lb, scaled.ub])  # (M, B)
     present = jnp.isfinite(d)
@@ -292,7 +293,7 @@ def _solve_batch(qp: QP, warm_x, warm_z, iterations, tol, tol_inf, delta, penalt
 
 
 def solve_qp_fixed(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None, regularization=None,
-                   elastic=False, penalty=1e4, warm_start=None, ruiz_passes=3) -> Solution:
+                   elastic=False, penalty=1e4, warm_start=None, ruiz_passes=None, scale_cost=None) -> Solution:
     """Solve B problems min 1/2 x^T P x + q^T x s.t. G x <= h, lb <= x <= ub with `iterations`
     interior-point iterations each (module docstring); the batch axis leads every argument:
     P (B, n, n), q (B, n), G (B, m, n), h (B, m), lb and ub (B, n).
@@ -303,27 +304,23 @@ def solve_qp_fixed(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None,
     and 1e-4 in float64, as few as solve_qp with max_iter 30 (12 leaves 1e-3, 10 leaves 3e-2);
     the relaxed problems of elastic mode on infeasible data take 16-22. Returns a Solution with
     a leading batch axis; `iterations` counts the steps each member took, `status` is SOLVED
-    where the final iterate passes solve_qp's tolerances. Jit-able with elastic and
-    ruiz_passes static; the dtype follows the inputs.
+    where the final iterate passes solve_qp's tolerances. Jit-able with elastic, ruiz_passes and
+    scale_cost static; the dtype follows the inputs.
     """
     return _solve(_iterate, P, q, G, h, lb, ub, iterations, tol, tol_inf, regularization, elastic, penalty,
-                  warm_start, ruiz_passes)
+                  warm_start, ruiz_passes, scale_cost)
 
 
 def _solve(loop, P, q, G, h, lb, ub, iterations, tol, tol_inf, regularization, elastic, penalty, warm_start,
-           ruiz_passes) -> Solution:
+           ruiz_passes, scale_cost) -> Solution:
     """solve_qp_fixed with its iterations run by `loop` (_solve_batch)."""
     x0, z0 = (None, None) if warm_start is None else warm_start
     values = (P, q, G, h, lb, ub, x0, z0)
     dtype = _dtype(values)
-    default_tol, default_tol_inf = ipm.default_tolerances(dtype)
-    tol = default_tol if tol is None else tol
-    tol_inf = default_tol_inf if tol_inf is None else tol_inf
-    if regularization is None:
-        regularization = 1e-9 if jnp.finfo(dtype).bits == 64 else 1e-5
+    opt = ipm.resolve_options(dtype, tol, tol_inf, regularization, ruiz_passes, scale_cost)
     P, q, G, h, lb, ub, x0, z0 = [None if v is None else jnp.asarray(v, dtype) for v in values]
     B, n = q.shape
     qp = QP(P, q, G, h, jnp.zeros((B, 0, n), dtype), jnp.zeros((B, 0), dtype), lb, ub)
-    options = [jnp.asarray(o, dtype) for o in (tol, tol_inf, regularization, penalty)]
+    options = [jnp.asarray(o, dtype) for o in (opt.tol, opt.tol_inf, opt.regularization, penalty)]
     return _solve_batch(qp, x0, z0, jnp.asarray(iterations, jnp.int32), *options,
-                        elastic=elastic, ruiz_passes=ruiz_passes, loop=loop)
+                        elastic=elastic, ruiz_passes=opt.ruiz_passes, scale_cost=opt.scale_cost, loop=loop)

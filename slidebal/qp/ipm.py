@@ -77,10 +77,25 @@ class Problem(NamedTuple):
     penalty: Optional[jnp.ndarray]  # (m,) elastic penalty per scaled row, None unless elastic
 
 
-def default_tolerances(dtype) -> tuple[float, float]:
-    """(tol, tol_inf): 1e-8 and 1e-8 in float64; 1e-5 and 1e-4 in float32, where the
-    certificates of infeasibility stall near 1e-5."""
-    return (1e-8, 1e-8) if jnp.finfo(dtype).bits == 64 else (1e-5, 1e-4)
+class Options(NamedTuple):
+    tol: float
+    tol_inf: float
+    regularization: float  # delta
+    ruiz_passes: int
+    scale_cost: bool
+
+
+def resolve_options(dtype, tol=None, tol_inf=None, regularization=None, ruiz_passes=None,
+                    scale_cost=None) -> Options:
+    """The solvers' options with None replaced by the default of `dtype`: float64 tol 1e-8,
+    tol_inf 1e-8, regularization 1e-9; float32 tol 1e-5, tol_inf 1e-4 (the certificates of
+    infeasibility stall near 1e-5), regularization 1e-5; both 3 Ruiz passes and cost scaling
+    (scaling.py; a problem already in sensible units may solve better without, see
+    episode.QP_OPTIONS)."""
+    wide = jnp.finfo(dtype).bits == 64
+    defaults = Options(1e-8, 1e-8, 1e-9, 3, True) if wide else Options(1e-5, 1e-4, 1e-5, 3, True)
+    given = Options(tol, tol_inf, regularization, ruiz_passes, scale_cost)
+    return Options(*(d if g is None else g for g, d in zip(given, defaults)))
 
 
 def _pad_to_rows(v_G, n):  # (m,) -> (M,) zeros on the bound rows
@@ -293,9 +308,9 @@ def _unscale(qp: QP, scaled: Iterate, sc: Scaling, k, status) -> Solution:
     )
 
 
-@partial(jax.jit, static_argnames=("elastic", "ruiz_passes"))
-def _solve_one(qp: QP, warm_x, warm_z, max_iter, tol, tol_inf, delta, penalty, elastic, ruiz_passes):
-    scaled, sc = equilibrate(qp, ruiz_passes)
+@partial(jax.jit, static_argnames=("elastic", "ruiz_passes", "scale_cost"))
+def _solve_one(qp: QP, warm_x, warm_z, max_iter, tol, tol_inf, delta, penalty, elastic, ruiz_passes, scale_cost):
+    scaled, sc = equilibrate(qp, ruiz_passes, scale_cost)
     m, n = qp.G.shape
     d = jnp.concatenate([scaled.h, -scaled.lb, scaled.ub])  # (M,)
     present = jnp.isfinite(d)

@@ -235,7 +235,7 @@ class _PallasLoop:
 
 
 def solve_qp_pallas(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None, regularization=None,
-                    elastic=False, penalty=1e4, warm_start=None, ruiz_passes=3, block=128,
+                    elastic=False, penalty=1e4, warm_start=None, ruiz_passes=None, scale_cost=None, block=128,
                     interpret=False) -> Solution:
     """solve_qp_fixed (same arguments, options, semantics and Solution; the batch axis leads
     every argument: P (B, n, n), q (B, n), G (B, m, n) with m >= 1, h (B, m), lb and ub (B, n))
@@ -248,7 +248,7 @@ def solve_qp_pallas(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None
     fusion duplicates the unrolled kernel into hundreds of large fusions (minutes and more than
     20 GB to compile at the controller shape), without it it compiles in about 30 s.
     elastic=True runs fixed.py's XLA loop, not the kernel. Jit-able with elastic, ruiz_passes,
-    block and interpret static.
+    scale_cost, block and interpret static.
     """
     if block < 1 or block & (block - 1):
         raise ValueError(f"block must be a power of 2, got {block}")
@@ -256,4 +256,4 @@ def solve_qp_pallas(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None
         raise ValueError("solve_qp_pallas needs at least one row of G")
     loop = fixed._iterate if elastic else _PallasLoop(block, interpret)
     return fixed._solve(loop, P, q, G, h, lb, ub, iterations, tol, tol_inf, regularization, elastic, penalty,
-                        warm_start, ruiz_passes)
+                        warm_start, ruiz_passes, scale_cost)

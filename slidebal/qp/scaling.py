@@ -6,7 +6,8 @@ lb = -inf, ub = +inf. Equilibration makes the interior-point iterates scale-free
 - columns: a few Ruiz passes on the KKT matrix [[P, G^T, A^T], [G, 0, 0], [A, 0, 0]] give a
   diagonal D (x = D x_s) that brings every column's largest entry towards 1;
 - rows: each row of G and A divided by its largest entry (R_G, R_A);
-- cost: P and q multiplied by c = 1 / max(1, mean |diag P_s|, |q_s|_inf) so multipliers are O(1).
+- cost: P and q multiplied by c = 1 / max(1, mean |diag P_s|, |q_s|_inf) so multipliers are O(1)
+  (optional: c = 1 without it).
 
 Scaled data: P_s = c D P D, q_s = c D q, G_s = R_G G D, h_s = R_G h, A_s = R_A A D, b_s = R_A b,
 lb_s = lb / D, ub_s = ub / D. Unscaling: x = D x_s, z = R_G z_s / c, y = R_A y_s / c,
@@ -49,7 +50,7 @@ def _row_max(M):  # (k, n) -> (k,) largest |entry| of each row, 1 for zero rows
     return jnp.where(largest > 0, largest, 1.0)
 
 
-def equilibrate(qp: QP, ruiz_passes: int) -> tuple[QP, Scaling]:
+def equilibrate(qp: QP, ruiz_passes: int, scale_cost: bool = True) -> tuple[QP, Scaling]:
     """The scaled problem (module docstring) and the scaling that undoes it."""
     P, q, G, h, A, b, lb, ub = qp
     cols = jnp.ones_like(q)
@@ -61,7 +62,8 @@ def equilibrate(qp: QP, ruiz_passes: int) -> tuple[QP, Scaling]:
         cols = cols * _inverse_sqrt_norm(column_max)
     rows_G, rows_A = 1.0 / _row_max(G * cols), 1.0 / _row_max(A * cols)
     P_s, q_s = cols[:, None] * P * cols, cols * q
-    cost = 1.0 / jnp.maximum(1.0, jnp.maximum(jnp.mean(jnp.abs(jnp.diag(P_s))), jnp.max(jnp.abs(q_s))))
+    cost = (1.0 / jnp.maximum(1.0, jnp.maximum(jnp.mean(jnp.abs(jnp.diag(P_s))), jnp.max(jnp.abs(q_s))))
+            if scale_cost else jnp.ones((), P_s.dtype))
     scaled = QP(P=cost * P_s, q=cost * q_s,
                 G=rows_G[:, None] * G * cols, h=rows_G * h,
                 A=rows_A[:, None] * A * cols, b=rows_A * b,

@@ -11,7 +11,7 @@ with P (B, n, n), q (B, n), G (m, n), h (B, m) solves B problems with one G. Cal
 import jax
 import jax.numpy as jnp
 
-from slidebal.qp.ipm import _solve_one, default_tolerances
+from slidebal.qp.ipm import _solve_one, resolve_options
 from slidebal.qp.scaling import standard_form
 from slidebal.qp.types import Solution
 
@@ -25,7 +25,7 @@ def _dtype(arrays):
 
 def solve_qp(P, q, G=None, h=None, A=None, b=None, lb=None, ub=None, *,
              max_iter=100, tol=None, tol_inf=None, regularization=None,
-             elastic=False, penalty=1e4, warm_start=None, ruiz_passes=3) -> Solution:
+             elastic=False, penalty=1e4, warm_start=None, ruiz_passes=None, scale_cost=None) -> Solution:
     """Solve min 1/2 x^T P x + q^T x s.t. G x <= h, A x = b, lb <= x <= ub (types.py).
 
     Options:
@@ -36,25 +36,22 @@ def solve_qp(P, q, G=None, h=None, A=None, b=None, lb=None, ub=None, *,
       elastic: relax G x <= h to G x <= h + t, t >= 0, at cost penalty * sum(t), so every problem
         with a bounded objective has a solution; `Solution.elastic_slack` reports max t.
       warm_start: (x0, z0) of shapes (n,), (m,), or None for the built-in starting point.
-      ruiz_passes: column equilibration passes (scaling.py).
+      ruiz_passes: column equilibration passes (scaling.py); default 3.
+      scale_cost: scale P and q for O(1) multipliers (scaling.py); default on.
     The dtype follows the inputs. Jit-able (with the options static) and vmap-able.
     """
     names = ("P", "q", "G", "h", "A", "b", "lb", "ub", "x0", "z0")
     x0, z0 = (None, None) if warm_start is None else warm_start
     values = (P, q, G, h, A, b, lb, ub, x0, z0)
     dtype = _dtype(values)
-    default_tol, default_tol_inf = default_tolerances(dtype)
-    tol = default_tol if tol is None else tol
-    tol_inf = default_tol_inf if tol_inf is None else tol_inf
-    if regularization is None:
-        regularization = 1e-9 if jnp.finfo(dtype).bits == 64 else 1e-5
+    opt = resolve_options(dtype, tol, tol_inf, regularization, ruiz_passes, scale_cost)
     values = [None if v is None else jnp.asarray(v, dtype) for v in values]
-    options = [jnp.asarray(o, dtype) for o in (tol, tol_inf, regularization, penalty)]
+    options = [jnp.asarray(o, dtype) for o in (opt.tol, opt.tol_inf, opt.regularization, penalty)]
 
     def solve_one(P, q, G, h, A, b, lb, ub, x0, z0):
         qp = standard_form(P, q, G, h, A, b, lb, ub, dtype)
         return _solve_one(qp, x0, z0, jnp.asarray(max_iter), *options,
-                          elastic=elastic, ruiz_passes=ruiz_passes)
+                          elastic=elastic, ruiz_passes=opt.ruiz_passes, scale_cost=opt.scale_cost)
 
     batch_ndim = values[1].ndim - 1
     batched = [v is not None and v.ndim > _CORE_NDIM[name] for name, v in zip(names, values)]
