@@ -9,8 +9,8 @@ from slidebal.sim import cell, rollout_cpu, rollout_jax
 from slidebal.sim.simulator import BipedSimulator
 from slidebal.simulator import Settings
 
-# 20 plant steps (MJX compiles slowly on CPUs), float64 as the reference. (In float32 the JAX QP
-# solver fails on the controller's QPs, so the two drift apart: docs/benchmarks.md.)
+# 20 plant steps (MJX compiles slowly on CPUs), float64 as the reference (in float32 ~5 % of the
+# QPs stay unsolved: docs/benchmarks.md).
 SETTINGS = Settings(duration=0.04, trace_every=2, dtype="float64")
 
 
