@@ -40,7 +40,7 @@ class Settings:
     com_tolerance: float = 0.02  # [m] success: horizontal COM error at the end
     velocity_tolerance: float = 0.05  # [m/s] success: COM speed at the end
     trace_every: int = 10  # plant steps between kept trace samples
-    # jax backend precision. float32 is faster; its QP solves leave ~5 % of an episode's control steps
+    # jax backend precision. float32 is faster; its QP solves leave 5-15 % of an episode's control steps
     # unsolved (metric qp_unsolved; docs/benchmarks.md, "The controller's own QPs, and float32").
     dtype: str = "float64"
     seed: int = 0

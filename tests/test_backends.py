@@ -9,7 +9,7 @@ from slidebal.sim import cell, rollout_cpu, rollout_jax
 from slidebal.sim.simulator import BipedSimulator
 from slidebal.simulator import Settings
 
-# 20 plant steps (MJX compiles slowly on CPUs), float64 as the reference (in float32 ~5 % of the
+# 20 plant steps (MJX compiles slowly on CPUs), float64 as the reference (in float32 5-15 % of the
 # QPs stay unsolved: docs/benchmarks.md).
 SETTINGS = Settings(duration=0.04, trace_every=2, dtype="float64")
 
