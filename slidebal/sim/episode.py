@@ -25,8 +25,8 @@ from slidebal.sim import cell
 
 # The controller's QP solve: elastic, so an infeasible step still gets an answer; the L1 penalty
 # [cost per N m or rad/s^2 of violation] is far above the constraints' multipliers, so it is exact
-# whenever the hard problem is feasible; 30 iterations cap the batch's stragglers (mean ~13 on an
-# episode's QPs). No equilibration: the QP is already in sensible units (qddot in rad/s^2, bounds of
+# whenever the hard problem is feasible; 30 iterations cap the batch's stragglers (mean 10.5, max
+# 16 on an episode's QPs in float64). No equilibration: the QP is already in sensible units (qddot in rad/s^2, bounds of
 # a few hundred), and the solver's scaling hurts it in float32: Ruiz shrinks columns to ~0.01, which
 # inflates x and its bounds 100-fold, and the cost scale 1 / |q|_inf (q ~ 1e5) pushes P's weak
 # directions under the regularization. With it, float32 solved 1 of 1345 episode QPs, without it 1281
@@ -161,7 +161,8 @@ def start_tally(ctx: Context, obs0: Observation) -> Tally:
     z, inf = jnp.zeros((), dtype), jnp.full((), jnp.inf, dtype)
     return Tally(fell=jnp.array(False), fall_time=jnp.full((), jnp.nan, dtype), fall_cause=jnp.zeros((), jnp.int32),
                  unsettled_until=z,
-                 min_fri_margin=inf, min_model_fz=inf, qp_unsolved=jnp.zeros((), jnp.int32), min_cop_margin=inf, slack_integral=z, torque_integral=z, max_joint_use=z,
+                 min_fri_margin=inf, min_model_fz=inf, qp_unsolved=jnp.zeros((), jnp.int32), min_cop_margin=inf,
+                 slack_integral=z, torque_integral=z, max_joint_use=z,
                  max_foot_slip=z, max_foot_yaw=z, ankle0=obs0.ankle_xy.astype(dtype),
                  heading0=obs0.foot_heading.astype(dtype), com=com0, com_speed=z,
                  com_error=jnp.linalg.norm(com0[:2] - ctx.y_set[:2]))
