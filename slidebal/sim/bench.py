@@ -2,7 +2,9 @@
 
 One record per (batch, dtype): the plant step, controller and QP of B instances over an episode,
 timed after compilation. JSON lines with part, device, batch, dtype, rate (instance-steps/s),
-compile_s, wall_s, steps.
+compile_s, wall_s, steps, fell_fraction and qp_unsolved_fraction (the share of the sliding
+instances' control steps whose QP was not solved, a fallen instance's remaining steps counted as
+solved).
 """
 
 from __future__ import annotations
@@ -42,9 +44,12 @@ def measure(batch: int, dtype: str, duration: float) -> dict:
     jax.block_until_ready(metrics)
     wall = time.perf_counter() - t0
     steps = int(round(duration / settings.sim_dt))
+    sliding = np.asarray(cells["controller"]) == cell.CONTROLLERS.index("sliding")
+    control_steps = int(round(duration / (settings.sim_dt * settings.control_every)))
+    unsolved = np.sum(np.asarray(metrics["qp_unsolved"])[sliding]) / max(1, np.sum(sliding) * control_steps)
     return dict(part="rollout", device=jax.devices()[0].device_kind, devices=jax.device_count(), batch=batch,
                 dtype=dtype, steps=steps, rate=batch * steps / wall, compile_s=first - wall, wall_s=wall,
-                fell_fraction=float(np.mean(np.asarray(metrics["fell"]))))
+                fell_fraction=float(np.mean(np.asarray(metrics["fell"]))), qp_unsolved_fraction=float(unsolved))
 
 
 def main(argv=None) -> int:
@@ -58,7 +63,8 @@ def main(argv=None) -> int:
         for batch in args.batches:
             rec = measure(batch, dtype, args.duration)
             print(f"{rec['device']:>24} B={batch:>7} {dtype}: {rec['rate']:.3e} instance-steps/s "
-                  f"(compile {rec['compile_s']:.1f} s, run {rec['wall_s']:.2f} s, fell {rec['fell_fraction']:.2f})",
+                  f"(compile {rec['compile_s']:.1f} s, run {rec['wall_s']:.2f} s, fell {rec['fell_fraction']:.2f}, "
+                  f"QP unsolved {rec['qp_unsolved_fraction']:.3f})",
                   flush=True)
             if args.json:
                 with open(args.json, "a") as f:
