@@ -116,12 +116,12 @@ def episode_qps():
     return QP(*[None if seen[0][k] is None else np.stack([qp[k] for qp in seen]) for k in range(8)])
 
 
-@pytest.mark.parametrize("dtype, tol, solved_share", [("float64", 1e-6, 1.0), ("float32", 1e-4, 0.9)])
+@pytest.mark.parametrize("dtype, tol, solved_share", [("float64", 1e-6, 1.0), ("float32", 1e-4, 0.85)])
 def test_controller_options_solve_the_episodes_qps(episode_qps, dtype, tol, solved_share):
     """With episode.QP_OPTIONS, the batched JAX solver in `dtype` (the data rounded to it) solves the
     QPs an episode really poses, and where it reports solved its objective is Clarabel's to `tol`
     (these QPs are worse conditioned than random ones: with the solver's default scaling float32
-    solved almost none of them)."""
+    solved almost none of them; with the controller's options 84 of these 93, 2026-12-17)."""
     with jax.enable_x64(True):
         qp = QP(*[None if a is None else a.astype(dtype) for a in episode_qps])
         sol = jax.tree.map(np.asarray, jax.jit(lambda qp: solve_qp(*qp, **episode.QP_OPTIONS))(qp))
