@@ -80,8 +80,8 @@ def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), 
             obs = observe.observation(d, ids)
             tally = update(tally, ctx, obs, info, q, (k + 1) * dt, dt, settings.com_tolerance)
             if keep_trace and (k + 1) % per_trace == 0:
-                samples.append(Trace(t=(k + 1) * dt, qpos=d.qpos.copy(), com=obs.com, cop=obs.cop, fri=info.fri, fz=info.fz,
-                                     yddot_des=info.yddot_des, ycont=info.ycont, slack=info.slack,
+                samples.append(Trace(t=(k + 1) * dt, qpos=d.qpos.copy(), com=obs.com, cop=obs.cop, fri=info.fri,
+                                     fz=info.fz, yddot_des=info.yddot_des, ycont=info.ycont, slack=info.slack,
                                      y=pr.out.y, tau=info.tau))
             if bool(tally.fell) and not keep_trace:
                 break  # metrics are frozen after a fall
