@@ -107,13 +107,9 @@ def test_jax_solver_matches_clarabel_on_controller_qps(steps):
 def episode_qps():
     """The condensed QPs of two cpu episodes (lateral, 0.1 s; combined until its fall at 0.086 s),
     as the controller built them, stacked: QP of (B, ...) float64 arrays."""
-    seen, solve = [], rollout_cpu._solve
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(rollout_cpu, "_solve", lambda qp, elastic: seen.append(_np(qp)) or solve(qp, elastic))
-        for dx, dy in [(0.0, 0.07), (0.2, 0.06)]:
-            c = {k: v[0].item() for k, v in cell.defaults(1).items()} | dict(dx=dx, dy=dy)
-            rollout_cpu.episode_cpu(c, Settings(duration=0.1))
-    return QP(*[None if seen[0][k] is None else np.stack([qp[k] for qp in seen]) for k in range(8)])
+    cells = [{k: v[0].item() for k, v in cell.defaults(1).items()} | dict(dx=dx, dy=dy)
+             for dx, dy in [(0.0, 0.07), (0.2, 0.06)]]
+    return rollout_cpu.recorded_qps(cells, Settings(duration=0.1))
 
 
 @pytest.mark.parametrize("dtype, tol, solved_share", [("float64", 1e-6, 1.0), ("float32", 1e-4, 0.85)])

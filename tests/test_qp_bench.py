@@ -2,6 +2,9 @@
 
 import json
 
+import numpy as np
+import pytest
+
 from slidebal.qp import bench
 
 KEYS = {"part", "device", "batch", "dtype", "rate", "compile_s", "wall_s", "iterations", "converged_fraction"}
@@ -19,3 +22,22 @@ def test_main_prints_a_table_and_writes_json_lines(tmp_path, capsys):
     assert records[0]["batch"] == 3 and records[0]["dtype"] == "float64" and records[0]["solver"] == "jax-ipm"
     assert records[1]["solver"] == "clarabel"
     assert "jax-ipm" in capsys.readouterr().out
+
+
+def test_episode_problems_are_the_controllers_own_qps_with_its_options(monkeypatch):
+    """--problems episode: the recorded QPs of cpu episodes, repeated in order to fill the batch,
+    solved with episode.QP_OPTIONS (elastic, unscaled); pallas is refused (elastic mode runs
+    solve_qp_fixed's loop there)."""
+    from slidebal.sim import episode
+
+    monkeypatch.setattr(bench, "EPISODE_SECONDS", 0.02)  # 10 control steps per case
+    recorded = bench.episode_qps()
+    assert len(recorded.q) == 10 * len(bench.EPISODE_CASES) and recorded.P.shape[1:] == (12, 12)
+    batch = bench._problems("episode", 25, "float32", 0, recorded)
+    assert batch.q.dtype == np.float32 and np.array_equal(batch.q[20], recorded.q[20 % 30].astype(np.float32))
+    records = bench.main(["--problems", "episode", "--batches", "7", "--dtypes", "float64", "--repeats", "1",
+                          "--reference-count", "2"])
+    assert [r["problems"] for r in records] == ["episode", "episode"]
+    assert records[0]["options"] == episode.QP_OPTIONS and records[0]["converged_fraction"] == 1.0
+    with pytest.raises(SystemExit):
+        bench.main(["--problems", "episode", "--solver", "pallas"])

@@ -1,5 +1,9 @@
 """Throughput benchmark of the batched JAX QP solvers against Clarabel, on random QPs of the
-condensed controller shape (random_qp.controller_qps: n = 12, 29 rows of G, 24 bounds).
+condensed controller shape (random_qp.controller_qps: n = 12, 29 rows of G, 24 bounds), or with
+--problems episode on the QPs the sliding controller really builds (slidebal.sim: the condensed
+QPs of cpu episodes of the paper's three cases, EPISODE_SECONDS each, repeated to fill the batch;
+solved with the controller's options, episode.QP_OPTIONS). Those are worse conditioned than the
+random ones (docs/benchmarks.md, "The controller's own QPs").
 
 JAX: one jit per (batch, dtype) of the solver chosen, solve_qp (interior point with early exit,
 "ipm"), solve_qp_fixed (fixed iterations, batch-minor, "fixed") or solve_qp_pallas (the same
@@ -11,7 +15,10 @@ lines:
     python -m slidebal.qp.bench --batches 1 256 --dtypes float64 --json out.jsonl
     python -m slidebal.qp.bench --solver fixed --iterations 15 --batches 65536 --dtypes float32
     python -m slidebal.qp.bench --solver pallas --batches 262144 --dtypes float32 --reference-count 0
+    python -m slidebal.qp.bench --problems episode --solver fixed --batches 262144 --dtypes float32
 """
+
+from __future__ import annotations
 
 import argparse
 import json
@@ -24,6 +31,10 @@ from slidebal.qp.fixed import solve_qp_fixed
 from slidebal.qp.pallas import solve_qp_pallas
 from slidebal.qp.random_qp import controller_qps
 from slidebal.qp.solver import solve_qp
+from slidebal.qp.types import QP
+
+EPISODE_CASES = ((0.0, 0.07), (0.23, 0.0), (0.2, 0.06))  # [m] (dx, dy): sweeps/paper.toml's three cases
+EPISODE_SECONDS = 0.5
 
 # solver name -> a function of the batched QP and the solver's options
 SOLVERS = {
@@ -37,12 +48,41 @@ def _device_kind() -> str:
     return jax.devices()[0].device_kind
 
 
-def bench_jax(batch: int, dtype: str, repeats: int = 5, seed: int = 0, solver: str = "ipm", **options) -> dict:
-    """Solves per second of the jitted SOLVERS[solver] on `batch` controller QPs of `dtype`.
+def episode_qps() -> QP:
+    """The condensed QPs of cpu episodes of EPISODE_CASES (float64), and the controller's options."""
+    from slidebal.sim import cell, rollout_cpu
+    from slidebal.simulator import Settings
+
+    defaults = {k: v[0].item() for k, v in cell.defaults(1).items()}
+    cells = [defaults | dict(dx=dx, dy=dy) for dx, dy in EPISODE_CASES]
+    return rollout_cpu.recorded_qps(cells, Settings(duration=EPISODE_SECONDS))
+
+
+def _problems(kind: str, batch: int, dtype: str, seed: int, recorded: QP | None) -> QP:
+    """`batch` QPs of `dtype`: random ones, or the recorded episode QPs repeated in order."""
+    if kind == "random":
+        return controller_qps(np.random.default_rng(seed), batch, dtype)
+    rows = np.arange(batch) % len(recorded.q)
+    return QP(*(None if a is None else a[rows].astype(dtype) for a in recorded))
+
+
+def controller_options(solver: str) -> dict:
+    """The controller's QP options (episode.QP_OPTIONS) in the form SOLVERS[solver] takes."""
+    from slidebal.sim import episode
+
+    options = dict(episode.QP_OPTIONS)
+    if solver != "ipm":  # fixed iterations instead of a cap
+        options.pop("max_iter")
+    return options
+
+
+def bench_jax(batch: int, dtype: str, repeats: int = 5, seed: int = 0, solver: str = "ipm", problems="random",
+              recorded: QP | None = None, **options) -> dict:
+    """Solves per second of the jitted SOLVERS[solver] on `batch` QPs of `dtype` (_problems).
     `iterations` in the record is the mean count of steps taken (for "fixed" and "pallas": until
     solved)."""
     with jax.enable_x64(dtype == "float64"):
-        qp = jax.device_put(controller_qps(np.random.default_rng(seed), batch, dtype))
+        qp = jax.device_put(_problems(problems, batch, dtype, seed, recorded))
         solve = jax.jit(lambda qp: SOLVERS[solver](qp, **options))
         start = time.perf_counter()
         solution = jax.block_until_ready(solve(qp))
@@ -53,32 +93,38 @@ def bench_jax(batch: int, dtype: str, repeats: int = 5, seed: int = 0, solver: s
             jax.block_until_ready(solve(qp))
             walls.append(time.perf_counter() - start)
         wall_s = min(walls)
-        return dict(part="qp", solver=f"jax-{solver}", options=options, device=_device_kind(), batch=batch, dtype=dtype,
+        return dict(part="qp", solver=f"jax-{solver}", problems=problems, options=options, device=_device_kind(),
+                    batch=batch, dtype=dtype,
                     rate=batch / wall_s, compile_s=compile_s, wall_s=wall_s,
                     iterations=float(np.mean(solution.iterations)),
                     converged_fraction=float(np.mean(solution.converged)))
 
 
-def bench_clarabel(count: int, seed: int = 0) -> dict:
+def bench_clarabel(count: int, seed: int = 0, problems="random", recorded: QP | None = None) -> dict:
     """Solves per second of Clarabel (solve_reference), one problem at a time, in float64."""
     from slidebal.qp.reference import solve_reference
 
-    qp = controller_qps(np.random.default_rng(seed), count)
+    qp = _problems(problems, count, "float64", seed, recorded)
     start = time.perf_counter()
     solutions = [solve_reference(*[None if a is None else a[i] for a in qp]) for i in range(count)]
     wall_s = time.perf_counter() - start
-    return dict(part="qp", solver="clarabel", device="cpu", batch=1, dtype="float64",
+    return dict(part="qp", solver="clarabel", problems=problems, device="cpu", batch=1, dtype="float64",
                 rate=count / wall_s, compile_s=0.0, wall_s=wall_s, iterations=None,
                 converged_fraction=float(np.mean([s.converged for s in solutions])))
 
 
 def run_bench(batches=(1, 16, 256, 4096, 65536), dtypes=("float32", "float64"), repeats=5,
-              reference_count=200, seed=0, solver="ipm", **options) -> list[dict]:
+              reference_count=200, seed=0, solver="ipm", problems="random", **options) -> list[dict]:
     """JAX records of `solver` for every (dtype, batch), then one Clarabel record (skipped if
-    reference_count is 0). `options` go to the solver."""
-    records = [bench_jax(batch, dtype, repeats, seed, solver, **options) for dtype in dtypes for batch in batches]
+    reference_count is 0). `options` go to the solver (for episode problems, over the
+    controller's)."""
+    recorded = episode_qps() if problems == "episode" else None
+    if problems == "episode":
+        options = controller_options(solver) | options
+    records = [bench_jax(batch, dtype, repeats, seed, solver, problems, recorded, **options)
+               for dtype in dtypes for batch in batches]
     if reference_count:
-        records.append(bench_clarabel(reference_count, seed))
+        records.append(bench_clarabel(reference_count, seed, problems, recorded))
     return records
 
 
@@ -113,6 +159,8 @@ def main(argv=None) -> list[dict]:
     parser.add_argument("--iterations", type=int, default=None,
                         help="solve_qp_fixed's and solve_qp_pallas's iterations (default: theirs)")
     parser.add_argument("--block", type=int, default=None, help="solve_qp_pallas's members per program (default: its own)")
+    parser.add_argument("--problems", choices=["random", "episode"], default="random",
+                        help="random QPs of the controller's shape, or the controller's own from cpu episodes")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="append records as JSON lines to this path")
     args = parser.parse_args(argv)
@@ -120,10 +168,13 @@ def main(argv=None) -> list[dict]:
         parser.error("--max-iter applies to --solver ipm, --iterations to --solver fixed and pallas")
     if args.block is not None and args.solver != "pallas":
         parser.error("--block applies to --solver pallas")
+    if args.problems == "episode" and args.solver == "pallas":
+        parser.error("--problems episode solves in elastic mode, which solve_qp_pallas runs in solve_qp_fixed's "
+                     "loop: use --solver fixed")
     given = {"max_iter": args.max_iter} if args.solver == "ipm" else {"iterations": args.iterations, "block": args.block}
     options = {name: value for name, value in given.items() if value is not None}
     records = run_bench(args.batches, args.dtypes, args.repeats, args.reference_count, args.seed, args.solver,
-                        **options)
+                        args.problems, **options)
     print(format_table(records))
     if args.json:
         with open(args.json, "a") as out:

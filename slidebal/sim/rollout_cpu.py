@@ -22,7 +22,7 @@ from slidebal.params import BipedParams
 from slidebal.plant import controller_joints
 from slidebal.qp import solve_qp
 from slidebal.qp.reference import solve_reference
-from slidebal.qp.types import Status
+from slidebal.qp.types import QP, Status
 from slidebal.sim import episode, observe
 from slidebal.sim.rollout_jax import Trace
 from slidebal.simulator import Settings
@@ -48,8 +48,10 @@ def _solve(qp, elastic):
     return np.asarray(relaxed.x), bool(relaxed.converged)
 
 
-def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), keep_trace: bool = False):
-    """One episode; cell maps parameter names to scalars. Returns (metrics dict, Trace or None)."""
+def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), keep_trace: bool = False,
+                qp_log: list | None = None):
+    """One episode; cell maps parameter names to scalars. Returns (metrics dict, Trace or None).
+    qp_log: a list to append each control step's condensed QP to (QP of float64 NumPy arrays)."""
     p = dataclasses.replace(p, timestep=settings.sim_dt)
     with jax.enable_x64(True):
         context, prepare, finish, update, elastic = _jitted(p)
@@ -72,6 +74,8 @@ def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), 
             q, qdot = (np.asarray(x) for x in joints(d.qpos, d.qvel))
             kin, dyn = capi.evaluate(cm, cd, q, qdot)
             pr, qp = prepare(ctx, kin, dyn, q)
+            if qp_log is not None:
+                qp_log.append(QP(*(None if a is None else np.asarray(a) for a in qp)))
             x, solved = _solve(qp, elastic)
             tau, state, info = finish(ctx, pr, qp, x, solved, state, q, qdot, dt)
             d.ctrl[:] = np.asarray(tau)
@@ -108,3 +112,12 @@ def rollout(cells, settings: Settings, p: BipedParams = BipedParams(), workers: 
         with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
             results = list(pool.map(_worker, [(r, settings, p) for r in rows]))
     return {k: np.array([r[k] for r in results]) for k in episode.METRICS}
+
+
+def recorded_qps(cells: list[dict], settings: Settings, p: BipedParams = BipedParams()) -> QP:
+    """The condensed QPs the sliding controller builds in the cpu episodes of `cells` (each until
+    its fall), stacked: a QP of (B, ...) float64 NumPy arrays."""
+    log = []
+    for c in cells:
+        episode_cpu(c, settings, p, qp_log=log)
+    return QP(*(None if log[0][k] is None else np.stack([qp[k] for qp in log]) for k in range(len(QP._fields))))
