@@ -104,7 +104,8 @@ def check_qp(dtype: str = "float64", steps=QP_STEPS) -> Check:
             x_gaps.append(np.max(np.abs(x_ours - ref.x)))
     worst = float(max(objective_gaps))
     return Check("qp", worst, QP_TOLERANCE[dtype], "rel", worst <= QP_TOLERANCE[dtype],
-                 f"{dtype}, {len(states)} QPs (n = {len(qp[1])}) at rest and after {', '.join(map(str, steps))} plant steps; "
+                 f"{dtype}, {len(states)} QPs (n = {len(qp[1])}) at rest and after "
+                 f"{', '.join(map(str, steps))} plant steps; "
                  f"max |x_jax - x_clarabel| = {max(x_gaps):.2e}")
 
 

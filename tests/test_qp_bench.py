@@ -33,8 +33,8 @@ def test_episode_problems_are_the_controllers_own_qps_with_its_options(monkeypat
     monkeypatch.setattr(bench, "EPISODE_SECONDS", 0.02)  # 10 control steps per case
     recorded = bench.episode_qps()
     assert len(recorded.q) == 10 * len(bench.EPISODE_CASES) and recorded.P.shape[1:] == (12, 12)
-    batch = bench._problems("episode", 25, "float32", 0, recorded)
-    assert batch.q.dtype == np.float32 and np.array_equal(batch.q[20], recorded.q[20 % 30].astype(np.float32))
+    batch = bench._problems("episode", 65, "float32", 0, recorded)
+    assert batch.q.dtype == np.float32 and np.array_equal(batch.q[40], recorded.q[40 % 30].astype(np.float32))
     records = bench.main(["--problems", "episode", "--batches", "7", "--dtypes", "float64", "--repeats", "1",
                           "--reference-count", "2"])
     assert [r["problems"] for r in records] == ["episode", "episode"]

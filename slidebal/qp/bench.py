@@ -49,7 +49,7 @@ def _device_kind() -> str:
 
 
 def episode_qps() -> QP:
-    """The condensed QPs of cpu episodes of EPISODE_CASES (float64), and the controller's options."""
+    """The condensed QPs of cpu episodes of EPISODE_CASES, EPISODE_SECONDS each (float64)."""
     from slidebal.sim import cell, rollout_cpu
     from slidebal.simulator import Settings
 
@@ -118,9 +118,9 @@ def run_bench(batches=(1, 16, 256, 4096, 65536), dtypes=("float32", "float64"), 
     """JAX records of `solver` for every (dtype, batch), then one Clarabel record (skipped if
     reference_count is 0). `options` go to the solver (for episode problems, over the
     controller's)."""
-    recorded = episode_qps() if problems == "episode" else None
+    recorded = None
     if problems == "episode":
-        options = controller_options(solver) | options
+        recorded, options = episode_qps(), controller_options(solver) | options
     records = [bench_jax(batch, dtype, repeats, seed, solver, problems, recorded, **options)
                for dtype in dtypes for batch in batches]
     if reference_count:
@@ -158,7 +158,8 @@ def main(argv=None) -> list[dict]:
     parser.add_argument("--max-iter", type=int, default=None, help="solve_qp's max_iter (default: its own)")
     parser.add_argument("--iterations", type=int, default=None,
                         help="solve_qp_fixed's and solve_qp_pallas's iterations (default: theirs)")
-    parser.add_argument("--block", type=int, default=None, help="solve_qp_pallas's members per program (default: its own)")
+    parser.add_argument("--block", type=int, default=None,
+                        help="solve_qp_pallas's members per program (default: its own)")
     parser.add_argument("--problems", choices=["random", "episode"], default="random",
                         help="random QPs of the controller's shape, or the controller's own from cpu episodes")
     parser.add_argument("--seed", type=int, default=0)
@@ -171,7 +172,8 @@ def main(argv=None) -> list[dict]:
     if args.problems == "episode" and args.solver == "pallas":
         parser.error("--problems episode solves in elastic mode, which solve_qp_pallas runs in solve_qp_fixed's "
                      "loop: use --solver fixed")
-    given = {"max_iter": args.max_iter} if args.solver == "ipm" else {"iterations": args.iterations, "block": args.block}
+    given = ({"max_iter": args.max_iter} if args.solver == "ipm"
+             else {"iterations": args.iterations, "block": args.block})
     options = {name: value for name, value in given.items() if value is not None}
     records = run_bench(args.batches, args.dtypes, args.repeats, args.reference_count, args.seed, args.solver,
                         args.problems, **options)

@@ -26,11 +26,12 @@ from slidebal.sim import cell
 # The controller's QP solve: elastic, so an infeasible step still gets an answer; the L1 penalty
 # [cost per N m or rad/s^2 of violation] is far above the constraints' multipliers, so it is exact
 # whenever the hard problem is feasible; 30 iterations cap the batch's stragglers (mean 10.5, max
-# 16 on an episode's QPs in float64). No equilibration: the QP is already in sensible units (qddot in rad/s^2, bounds of
-# a few hundred), and the solver's scaling hurts it in float32: Ruiz shrinks columns to ~0.01, which
-# inflates x and its bounds 100-fold, and the cost scale 1 / |q|_inf (q ~ 1e5) pushes P's weak
-# directions under the regularization. With it, float32 solved 1 of 1345 episode QPs, without it 1281
-# (float64: all, in fewer iterations; docs/benchmarks.md, "The controller's own QPs").
+# 16 on an episode's QPs in float64). No equilibration: the QP is already in sensible units (qddot
+# in rad/s^2, bounds of a few hundred), and the solver's scaling hurts it in float32: Ruiz shrinks
+# columns to ~0.01, which inflates x and its bounds 100-fold, and the cost scale 1 / |q|_inf
+# (q ~ 1e5) pushes P's weak directions under the regularization. With it, float32 solved 1 of 1345
+# episode QPs, without it 1281 (float64: all, in fewer iterations; docs/benchmarks.md, "The
+# controller's own QPs, and float32").
 QP_OPTIONS = dict(elastic=True, penalty=1e7, max_iter=30, ruiz_passes=0, scale_cost=False)
 
 # Fall criteria.
@@ -234,5 +235,5 @@ def metrics(tally: Tally, velocity_tolerance, com_tolerance, dt) -> dict:
 
 
 METRICS = ("success", "fell", "fall_time", "fall_cause", "settle_time", "min_fri_margin", "min_model_fz",
-           "qp_unsolved", "min_cop_margin", "slack_integral", "torque_integral", "max_joint_use", "max_foot_slip", "max_foot_yaw",
-           "final_com_error")
+           "qp_unsolved", "min_cop_margin", "slack_integral", "torque_integral", "max_joint_use", "max_foot_slip",
+           "max_foot_yaw", "final_com_error")

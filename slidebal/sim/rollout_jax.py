@@ -91,7 +91,8 @@ def _program(settings: Settings, p: BipedParams, keep_trace: bool):
             carry, (info, y, obs) = jax.lax.scan(inner, carry, k0 + jnp.arange(per_trace))
             last = lambda x: x[-1]  # noqa: E731
             sample = Trace(t=(k0 + per_trace) * dt, qpos=carry.data.qpos, com=obs.com[-1], cop=obs.cop[-1],
-                           fri=last(info.fri), fz=last(info.fz), yddot_des=last(info.yddot_des), ycont=last(info.ycont),
+                           fri=last(info.fri), fz=last(info.fz), yddot_des=last(info.yddot_des),
+                           ycont=last(info.ycont),
                            slack=last(info.slack), y=last(y), tau=last(info.tau))
             return carry, (sample if keep_trace else None)
 
