@@ -20,9 +20,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from slidebal import devices
+from slidebal.dynamics import GRAVITY
 from slidebal.simulator import CORE_METRICS, Parameter, Settings
 
-GRAVITY = 9.81  # [m/s^2]
 HEIGHT = 0.8  # [m] COM height
 MASS = 30.0  # [kg] nominal mass
 OMEGA2 = GRAVITY / HEIGHT  # [1/s^2] pendulum constant

@@ -222,7 +222,7 @@ def loaded_steps(c_forces, p: BipedParams = BipedParams()) -> int:
     """Steps before C MuJoCo's stance foot first unloads (normal force < 5 % of the weight): beyond,
     the body is in free flight and impacts, where two contact solvers part however exact (an episode
     counts it as a fall)."""
-    unloaded = np.nonzero(c_forces[:, 2] < 0.05 * p.mass * 9.81)[0]
+    unloaded = np.nonzero(c_forces[:, 2] < 0.05 * p.mass * dynamics.GRAVITY)[0]
     return int(unloaded[0]) if len(unloaded) else len(c_forces)
 
 

@@ -15,6 +15,7 @@ import numpy as np
 from slidebal.controllers.qp_problem import Limits, Weights
 from slidebal.controllers.sliding import SlidingGains
 from slidebal.controllers.static_jacobian import StaticGains
+from slidebal.dynamics import GRAVITY
 from slidebal.params import BipedParams
 from slidebal.simulator import Parameter
 
@@ -53,7 +54,6 @@ CHOICES = {p.name for p in PARAMETERS if p.choices}  # integer-coded parameters 
 # Stiffness of the body height and the swing foot's orientation [1/s^2] (critically damped).
 HEIGHT_KP = 100.0
 SWING_ANGLE_KP = 30.0
-GRAVITY = 9.81  # [m/s^2]
 STATIC_OTHER_KP = np.array([3000.0, 600.0, 600.0, 300.0, 300.0, 300.0, 300.0, 2.0, 2.0, 2.0])  # [N/m | N m/rad]
 STATIC_OTHER_KD = 0.1 * STATIC_OTHER_KP
 # The sliding term (eq. 18) acts on every joint but the stance ankle's two: their torques place the
