@@ -67,13 +67,10 @@ def _problems(kind: str, batch: int, dtype: str, seed: int, recorded: QP | None)
 
 
 def controller_options(solver: str) -> dict:
-    """The controller's QP options (episode.QP_OPTIONS) in the form SOLVERS[solver] takes."""
+    """The controller's QP options in the form SOLVERS[solver] takes (episode.QP_OPTIONS, FIXED_QP_OPTIONS)."""
     from slidebal.sim import episode
 
-    options = dict(episode.QP_OPTIONS)
-    if solver != "ipm":  # fixed iterations instead of a cap
-        options.pop("max_iter")
-    return options
+    return dict(episode.QP_OPTIONS if solver == "ipm" else episode.FIXED_QP_OPTIONS)  # a cap / fixed iterations
 
 
 def bench_jax(batch: int, dtype: str, repeats: int = 5, seed: int = 0, solver: str = "ipm", problems="random",

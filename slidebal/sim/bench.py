@@ -2,9 +2,9 @@
 
 One record per (batch, dtype): the plant step, controller and QP of B instances over an episode,
 timed after compilation. JSON lines with part, device, batch, dtype, rate (instance-steps/s),
-compile_s, wall_s, steps, fell_fraction and qp_unsolved_fraction (the share of the sliding
+compile_s, wall_s, steps, fell_fraction, qp_unsolved_fraction (the share of the sliding
 instances' control steps whose QP was not solved, a fallen instance's remaining steps counted as
-solved).
+solved) and qp (the solver and options of the controller's QP).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import time
 import jax
 import numpy as np
 
-from slidebal.sim import cell, rollout_jax
+from slidebal.sim import cell, episode, rollout_jax
 from slidebal.simulator import Settings
 
 
@@ -49,7 +49,8 @@ def measure(batch: int, dtype: str, duration: float) -> dict:
     unsolved = np.sum(np.asarray(metrics["qp_unsolved"])[sliding]) / max(1, np.sum(sliding) * control_steps)
     return dict(part="rollout", device=jax.devices()[0].device_kind, devices=jax.device_count(), batch=batch,
                 dtype=dtype, steps=steps, rate=batch * steps / wall, compile_s=first - wall, wall_s=wall,
-                fell_fraction=float(np.mean(np.asarray(metrics["fell"]))), qp_unsolved_fraction=float(unsolved))
+                fell_fraction=float(np.mean(np.asarray(metrics["fell"]))), qp_unsolved_fraction=float(unsolved),
+                qp=dict(solver="solve_qp_fixed", warm_start=True, **episode.FIXED_QP_OPTIONS))
 
 
 def main(argv=None) -> int:

@@ -3,6 +3,8 @@
 `rollout(cells, settings)` runs a batch of episodes in one compiled program: everything a cell
 varies is a traced (B,) array; the episode length, rates, dtype and whether to keep traces are
 static. Programs are cached per (settings, batch shape) and by JAX's persistent compilation cache.
+Each control step solves the whole batch's QPs in one call of the batch-minor solver (episode.solve_batch:
+solve_qp_fixed through qp.per_problem, warm-started from each instance's previous solution).
 """
 
 from __future__ import annotations
@@ -18,7 +20,6 @@ from mujoco import mjx
 
 from slidebal import kinematics, model, plant
 from slidebal.params import BipedParams
-from slidebal.qp import solve_qp
 from slidebal.sim import episode, observe
 from slidebal.simulator import Settings
 
@@ -27,6 +28,7 @@ class Carry(NamedTuple):
     data: mjx.Data
     state: object  # sliding.SlidingState
     tally: episode.Tally
+    qp_start: tuple  # (x (n,), z (m,)) the previous control step's QP solution, the next one's warm start
 
 
 class Trace(NamedTuple):
@@ -58,13 +60,21 @@ def _control_step(mx, ids: observe.Ids, ctx, carry: Carry, t, dt, settings: Sett
     q, qdot = plant.controller_joints(d.qpos, d.qvel)
     kin, dyn = episode.quantities(ctx, q, qdot)
     pr, qp = episode.prepare(ctx, kin, dyn, q)
-    sol = solve_qp(*qp, **episode.QP_OPTIONS)
+    sol = episode.solve_batch(qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub, *carry.qp_start)
     tau, state, info = episode.finish(ctx, pr, qp, sol.x, sol.converged, carry.state, q, qdot, dt)
     for _ in range(settings.control_every):
         d = plant.step(mx, d, tau.astype(d.ctrl.dtype))
     obs = observe.observation(d, ids)
     tally = episode.update(carry.tally, ctx, obs, info, q, t, dt, settings.com_tolerance)
-    return Carry(d, state, tally), (info, pr.out.y, obs)
+    start = jax.tree.map(lambda v: jnp.where(jnp.all(jnp.isfinite(v)), v, 0.0), (sol.x, sol.z))  # NaN: from zeros
+    return Carry(d, state, tally, start), (info, pr.out.y, obs)
+
+
+def _zero_start(ctx, d: mjx.Data):
+    """Zeros shaped like the QP solution's (x, z): the first control step's warm start."""
+    q, qdot = plant.controller_joints(d.qpos, d.qvel)
+    _, qp = jax.eval_shape(lambda: episode.prepare(ctx, *episode.quantities(ctx, q, qdot), q))
+    return jnp.zeros(qp.q.shape, qp.q.dtype), jnp.zeros(qp.h.shape, qp.h.dtype)
 
 
 @functools.lru_cache(maxsize=16)
@@ -82,7 +92,7 @@ def _program(settings: Settings, p: BipedParams, keep_trace: bool):
     def one(ctx):
         d0 = initial_data(mx, m, ctx.q0, ctx.cop0, p)
         obs0 = observe.observation(d0, ids)
-        carry = Carry(d0, episode.sliding.initial_state(ctx.q0), episode.start_tally(ctx, obs0))
+        carry = Carry(d0, episode.sliding.initial_state(ctx.q0), episode.start_tally(ctx, obs0), _zero_start(ctx, d0))
 
         def inner(carry, k):
             return _control_step(mx, ids, ctx, carry, (k + 1) * dt, dt, settings)
