@@ -204,8 +204,8 @@ def main(args: argparse.Namespace) -> int:
     (out / "README.md").write_text(_readme(case, getattr(args, "command_line", None), paths, notes))
     for note in notes:
         print(f"note: {note}")
-    columns = ["controller", "success", "fell", "fall_time", "fall_cause", "settle_time", "min_fri_margin",
-               "min_model_fz", "final_com_error"]
+    columns = ["controller", "success", "fell", "fall_time", "fall_cause", "settle_time", "slack_time",
+               "min_fri_margin", "min_model_fz", "final_com_error"]
     shown = summary[columns].assign(fall_cause=summary["fall_cause"].map(fall_cause_names))
     print(shown.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     print(f"wrote {out}")

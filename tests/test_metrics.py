@@ -85,9 +85,9 @@ def standing():
     return ctx, stand
 
 
-def _info(qp_unsolved=False):
+def _info(qp_unsolved=False, slack=jnp.zeros(12)):
     return episode.StepInfo(fri=jnp.zeros(2), fz=jnp.asarray(700.0), yddot_des=jnp.zeros(12), ycont=jnp.zeros(12),
-                            slack=jnp.zeros(12), tau=jnp.zeros(12), qp_unsolved=jnp.array(qp_unsolved))
+                            slack=slack, tau=jnp.zeros(12), qp_unsolved=jnp.array(qp_unsolved))
 
 
 def test_fall_cause_names_the_criteria_that_tripped_first(standing):
@@ -122,3 +122,18 @@ def test_qp_unsolved_counts_the_live_steps_on_unsolved_qps(standing):
     assert int(tally.qp_unsolved) == 3
     fallen = step(tally, True, stand._replace(pelvis_z=0.0))
     assert fallen.fell and int(fallen.qp_unsolved) == 4 and int(step(fallen, True).qp_unsolved) == 4
+
+
+def test_slack_time_is_when_the_com_slack_last_exceeded_the_tolerance(standing):
+    """COM slacks (x or y) above SLACK_TOLERANCE at 0.1 and 0.3 s, below it at 0.2 and 0.4 s, and a
+    large slack of another output (body height) at 0.5 s: slack_time is 0.3 s; a fall makes it NaN."""
+    ctx, stand = standing
+    tol = episode.SLACK_TOLERANCE
+    slacks = {0.1: {0: 2 * tol}, 0.2: {1: 0.5 * tol}, 0.3: {1: -1.5 * tol}, 0.4: {0: -0.9 * tol}, 0.5: {2: 10.0}}
+    tally = episode.start_tally(ctx, stand)
+    for t, entries in slacks.items():
+        slack = jnp.zeros(12).at[jnp.array(list(entries))].set(jnp.array(list(entries.values())))
+        tally = episode.update(tally, ctx, stand, _info(slack=slack), ctx.q0, t, 0.002, 0.02)
+    assert float(episode.metrics(tally, 0.05, 0.02, 0.002)["slack_time"]) == pytest.approx(0.3)
+    fallen = episode.update(tally, ctx, stand._replace(pelvis_z=0.0), _info(), ctx.q0, 0.6, 0.002, 0.02)
+    assert np.isnan(float(episode.metrics(fallen, 0.05, 0.02, 0.002)["slack_time"]))

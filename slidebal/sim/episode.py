@@ -59,6 +59,9 @@ TRUNK_DROP = 0.75  # fell when the pelvis is below this fraction of its nominal 
 FOOT_TILT = 0.1  # [rad] stance foot rotated off the floor by more than this: it rolled
 FOOT_LIFT = 0.01  # [m] stance ankle raised by more than this: the foot lifted
 SWING_TOUCH = 0.002  # [m] swing sole closer to the floor than this: a step
+# The metric slack_time: when the COM x/y acceleration slack last exceeded this (paper §III: it
+# "goes to zero quickly").
+SLACK_TOLERANCE = 0.01  # [m/s^2]
 # The metric fall_cause: the sum of 2^k over the criteria k that tripped at the fall (0: no fall).
 FALL_CAUSES = ("trunk_low", "foot_rolled", "foot_lifted", "swing_touched", "not_finite")
 
@@ -159,6 +162,7 @@ class Tally(NamedTuple):
     fall_time: jax.Array  # () [s], nan until a fall
     fall_cause: jax.Array  # () int32 bits of FALL_CAUSES at the fall, 0 until one
     unsettled_until: jax.Array  # () [s] last time the COM was outside the tolerance
+    slack_until: jax.Array  # () [s] last time the COM acceleration slack exceeded SLACK_TOLERANCE
     min_fri_margin: jax.Array  # () [m]
     min_model_fz: jax.Array  # () [N]
     qp_unsolved: jax.Array  # () int32 control steps
@@ -181,7 +185,7 @@ def start_tally(ctx: Context, obs0: Observation) -> Tally:
     com0 = obs0.com.astype(dtype)
     z, inf = jnp.zeros((), dtype), jnp.full((), jnp.inf, dtype)
     return Tally(fell=jnp.array(False), fall_time=jnp.full((), jnp.nan, dtype), fall_cause=jnp.zeros((), jnp.int32),
-                 unsettled_until=z,
+                 unsettled_until=z, slack_until=z,
                  min_fri_margin=inf, min_model_fz=inf, qp_unsolved=jnp.zeros((), jnp.int32), min_cop_margin=inf,
                  slack_integral=z, torque_integral=z, max_joint_use=z,
                  max_foot_slip=z, max_foot_yaw=z, ankle0=obs0.ankle_xy.astype(dtype),
@@ -219,6 +223,8 @@ def update(tally: Tally, ctx: Context, obs: Observation, info: StepInfo, q, t, d
         fall_cause=jnp.where(live & fell_now, jnp.sum(causes * 2 ** jnp.arange(len(FALL_CAUSES)), dtype=jnp.int32),
                              tally.fall_cause),
         unsettled_until=keep(jnp.where(error > com_tolerance, t, tally.unsettled_until), tally.unsettled_until),
+        slack_until=keep(jnp.where(jnp.max(jnp.abs(info.slack[:2])) > SLACK_TOLERANCE, t, tally.slack_until),
+                         tally.slack_until),
         min_fri_margin=keep(jnp.minimum(tally.min_fri_margin, fri.margin(info.fri, ctx.polygon)), tally.min_fri_margin),
         min_model_fz=keep(jnp.minimum(tally.min_model_fz, info.fz), tally.min_model_fz),
         qp_unsolved=tally.qp_unsolved + (live & info.qp_unsolved).astype(jnp.int32),
@@ -246,6 +252,7 @@ def metrics(tally: Tally, velocity_tolerance, com_tolerance, dt) -> dict:
     return dict(
         success=success, fell=tally.fell, fall_time=tally.fall_time, fall_cause=tally.fall_cause,
         settle_time=jnp.where(success, tally.unsettled_until + dt, jnp.nan),
+        slack_time=jnp.where(tally.fell, jnp.nan, tally.slack_until),
         min_fri_margin=tally.min_fri_margin, min_model_fz=tally.min_model_fz,
         qp_unsolved=tally.qp_unsolved, min_cop_margin=tally.min_cop_margin,
         slack_integral=tally.slack_integral, torque_integral=tally.torque_integral,
@@ -254,6 +261,6 @@ def metrics(tally: Tally, velocity_tolerance, com_tolerance, dt) -> dict:
     )
 
 
-METRICS = ("success", "fell", "fall_time", "fall_cause", "settle_time", "min_fri_margin", "min_model_fz",
+METRICS = ("success", "fell", "fall_time", "fall_cause", "settle_time", "slack_time", "min_fri_margin", "min_model_fz",
            "qp_unsolved", "min_cop_margin", "slack_integral", "torque_integral", "max_joint_use", "max_foot_slip",
            "max_foot_yaw", "final_com_error")
