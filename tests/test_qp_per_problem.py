@@ -57,3 +57,24 @@ def test_vmapped_solve_qp_fixed_equals_the_batch_call():
     assert np.all(np.asarray(batch.converged))
     for name in ("x", "z", "z_box", "iterations", "status"):
         np.testing.assert_array_equal(np.asarray(getattr(vmapped, name)), np.asarray(getattr(batch, name)), err_msg=name)
+
+
+def test_sharded_over_four_devices_it_solves_as_one_device_does(run_python):
+    """The jax backend shards its batch over the local devices (devices.shard): the vmapped batch call
+    on a batch split over four (host) devices gives the unsharded solution."""
+    code = """
+import jax, numpy as np
+jax.config.update("jax_enable_x64", True)
+from slidebal import devices
+from slidebal.qp import per_problem, solve_qp_fixed
+from slidebal.qp.random_qp import controller_qps
+assert devices.device_count() == 4
+qp = controller_qps(np.random.default_rng(5), 8)
+args = [qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub]
+sharded = list(devices.shard(dict(enumerate(args))).values())
+assert len(sharded[0].sharding.device_set) == 4
+x = jax.jit(jax.vmap(per_problem(lambda *a: solve_qp_fixed(*a).x)))(*sharded)
+np.testing.assert_allclose(np.asarray(x), np.asarray(solve_qp_fixed(*args).x), rtol=1e-10, atol=1e-10)
+"""
+    result = run_python(code, env={"XLA_FLAGS": "--xla_force_host_platform_device_count=4"})
+    assert result.returncode == 0, result.stderr
