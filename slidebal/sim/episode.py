@@ -41,8 +41,8 @@ QP_OPTIONS = dict(elastic=True, penalty=1e7, max_iter=30, ruiz_passes=0, scale_c
 # the instance's previous solution (zeros at the first step). On the 543 QPs of 0.5 s cpu episodes
 # of the paper's three cases (`slidebal bench qp --problems episode`), each warm-started from the
 # solution of the one before, float64 solves 100 % in 20 iterations (99.8 % in 15 and 12; cold: 100,
-# 100, 94.5 %), float32 95.0 % (93.6, 90.2 %; cold: 92.3, 86.7, 74.4 %). In the closed loop with 15
-# (cpu, 64 instances, 0.1 s) 0.4 % of the sliding controller's float64 steps stayed unsolved.
+# 100, 94.5 %), float32 95.0 % (93.6, 90.2 %; cold: 92.3, 86.7, 74.4 %). In the closed loop (cpu,
+# 64 instances, 0.1 s) 0.1 % of the sliding controller's float64 steps stay unsolved (0.4 % with 15).
 FIXED_QP_OPTIONS = {k: v for k, v in QP_OPTIONS.items() if k != "max_iter"} | dict(iterations=20)
 
 
@@ -50,8 +50,8 @@ def _solve_fixed(P, q, G, h, lb, ub, warm_x, warm_z):
     return solve_qp_fixed(P, q, G, h, lb, ub, warm_start=(warm_x, warm_z), **FIXED_QP_OPTIONS)
 
 
-# solve_batch(qp, warm_x (n,), warm_z (m,)) -> Solution, for one instance; under jax.vmap one
-# solve_qp_fixed call on the batch
+# solve_batch(P, q, G, h, lb, ub, warm_x (n,), warm_z (m,)) -> Solution of one instance's QP (the jax
+# backend's); under jax.vmap one solve_qp_fixed call on the batch
 solve_batch = per_problem(_solve_fixed)
 
 # Fall criteria.
