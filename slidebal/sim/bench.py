@@ -17,7 +17,7 @@ import time
 import jax
 import numpy as np
 
-from slidebal.sim import cell, episode, rollout_jax
+from slidebal.sim import cell, rollout_jax
 from slidebal.simulator import Settings
 
 
@@ -50,7 +50,7 @@ def measure(batch: int, dtype: str, duration: float) -> dict:
     return dict(part="rollout", device=jax.devices()[0].device_kind, devices=jax.device_count(), batch=batch,
                 dtype=dtype, steps=steps, rate=batch * steps / wall, compile_s=first - wall, wall_s=wall,
                 fell_fraction=float(np.mean(np.asarray(metrics["fell"]))), qp_unsolved_fraction=float(unsolved),
-                qp=dict(solver="solve_qp_fixed", warm_start=True, **episode.FIXED_QP_OPTIONS))
+                qp=rollout_jax.QP_CALL)
 
 
 def main(argv=None) -> int:

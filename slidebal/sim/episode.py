@@ -21,8 +21,6 @@ from slidebal import dynamics, fri, kinematics, outputs, posture
 from slidebal.controllers import sliding, static_jacobian
 from slidebal.controllers.qp_problem import Problem
 from slidebal.params import BipedParams
-from slidebal.qp import solve_qp_fixed
-from slidebal.qp.per_problem import per_problem
 from slidebal.sim import cell
 
 # The controller's QP solve: elastic, so an infeasible step still gets an answer; the L1 penalty
@@ -36,23 +34,14 @@ from slidebal.sim import cell
 # controller's own QPs, and float32").
 QP_OPTIONS = dict(elastic=True, penalty=1e7, max_iter=30, ruiz_passes=0, scale_cost=False)
 
-# The jax backend solves each control step's QPs, the whole batch at once, with solve_qp_fixed (the
-# batch-minor solver: ~4x solve_qp's rate on a GPU) for a fixed 20 iterations, warm-started from
-# the instance's previous solution (zeros at the first step). On the 543 QPs of 0.5 s cpu episodes
+# The jax backend (rollout_jax.solve_batch) solves each control step's QPs, the whole batch at
+# once, with solve_qp_fixed (the batch-minor solver: ~4x solve_qp's rate on a GPU) for a fixed 20
+# iterations, warm-started from the instance's previous solution (zeros at the first step). On the 543 QPs of 0.5 s cpu episodes
 # of the paper's three cases (`slidebal bench qp --problems episode`), each warm-started from the
 # solution of the one before, float64 solves 100 % in 20 iterations (99.8 % in 15 and 12; cold: 100,
 # 100, 94.5 %), float32 95.0 % (93.6, 90.2 %; cold: 92.3, 86.7, 74.4 %). In the closed loop (cpu,
 # 64 instances, 0.1 s) 0.1 % of the sliding controller's float64 steps stay unsolved (0.4 % with 15).
 FIXED_QP_OPTIONS = {k: v for k, v in QP_OPTIONS.items() if k != "max_iter"} | dict(iterations=20)
-
-
-def _solve_fixed(P, q, G, h, lb, ub, warm_x, warm_z):
-    return solve_qp_fixed(P, q, G, h, lb, ub, warm_start=(warm_x, warm_z), **FIXED_QP_OPTIONS)
-
-
-# solve_batch(P, q, G, h, lb, ub, warm_x (n,), warm_z (m,)) -> Solution of one instance's QP (the jax
-# backend's); under jax.vmap one solve_qp_fixed call on the batch
-solve_batch = per_problem(_solve_fixed)
 
 # Fall criteria.
 TRUNK_DROP = 0.75  # fell when the pelvis is below this fraction of its nominal height

@@ -3,7 +3,7 @@
 `rollout(cells, settings)` runs a batch of episodes in one compiled program: everything a cell
 varies is a traced (B,) array; the episode length, rates, dtype and whether to keep traces are
 static. Programs are cached per (settings, batch shape) and by JAX's persistent compilation cache.
-Each control step solves the whole batch's QPs in one call of the batch-minor solver (episode.solve_batch:
+Each control step solves the whole batch's QPs in one call of the batch-minor solver (solve_batch:
 solve_qp_fixed through qp.per_problem, warm-started from each instance's previous solution).
 """
 
@@ -20,8 +20,22 @@ from mujoco import mjx
 
 from slidebal import kinematics, model, plant
 from slidebal.params import BipedParams
+from slidebal.qp import per_problem, solve_qp_fixed
 from slidebal.sim import episode, observe
 from slidebal.simulator import Settings
+
+
+# How the controller's QP is solved here, as `slidebal bench rollout` records it (episode.FIXED_QP_OPTIONS).
+QP_CALL = dict(solver="solve_qp_fixed", warm_start=True, **episode.FIXED_QP_OPTIONS)
+
+
+def _solve_fixed(P, q, G, h, lb, ub, warm_x, warm_z):
+    return solve_qp_fixed(P, q, G, h, lb, ub, warm_start=(warm_x, warm_z), **episode.FIXED_QP_OPTIONS)
+
+
+# solve_batch(P, q, G, h, lb, ub, warm_x (n,), warm_z (m,)) -> Solution of one instance's QP; under
+# jax.vmap one solve_qp_fixed call on the batch
+solve_batch = per_problem(_solve_fixed)
 
 
 class Carry(NamedTuple):
@@ -60,7 +74,7 @@ def _control_step(mx, ids: observe.Ids, ctx, carry: Carry, t, dt, settings: Sett
     q, qdot = plant.controller_joints(d.qpos, d.qvel)
     kin, dyn = episode.quantities(ctx, q, qdot)
     pr, qp = episode.prepare(ctx, kin, dyn, q)
-    sol = episode.solve_batch(qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub, *carry.qp_start)
+    sol = solve_batch(qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub, *carry.qp_start)
     tau, state, info = episode.finish(ctx, pr, qp, sol.x, sol.converged, carry.state, q, qdot, dt)
     for _ in range(settings.control_every):
         d = plant.step(mx, d, tau.astype(d.ctrl.dtype))
