@@ -42,7 +42,7 @@ from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
 
 from slidebal.errors import InputError
 from slidebal.plants import BACKENDS, PLANTS
-from slidebal.simulator import Parameter, Settings
+from slidebal.simulator import SETTING_CHOICES, Parameter, Settings
 
 _STRICT = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
 _RELATIVE_TOLERANCE = 1e-9  # how close (stop - start) / step must be to a whole number
@@ -123,7 +123,7 @@ def _settings_fields() -> dict[str, Any]:
     hints = typing.get_type_hints(Settings)
     fields = {}
     for f in dataclasses.fields(Settings):
-        kind = Literal["float32", "float64"] if f.name == "dtype" else hints[f.name]
+        kind = Literal[SETTING_CHOICES[f.name]] if f.name in SETTING_CHOICES else hints[f.name]
         fields[f.name] = (Annotated[kind, constraints.get(f.name, Field())], f.default)
     return fields
 

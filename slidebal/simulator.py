@@ -43,7 +43,14 @@ class Settings:
     # jax backend precision. float32 is faster; its QP solves leave 5-15 % of an episode's control steps
     # unsolved (metric qp_unsolved; docs/benchmarks.md, "The controller's own QPs, and float32").
     dtype: str = "float64"
+    # jax backend: the batch QP solver of each control step, solve_qp_fixed ("fixed", XLA) or
+    # solve_qp_pallas ("pallas", the same iteration as one Triton kernel; a CUDA GPU only)
+    qp_solver: str = "fixed"
     seed: int = 0
+
+
+# The values a string field of Settings may take.
+SETTING_CHOICES = {"dtype": ("float32", "float64"), "qp_solver": ("fixed", "pallas")}
 
 
 class Simulator(Protocol):

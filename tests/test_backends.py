@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import slidebal  # noqa: F401
+from slidebal.errors import InputError
 from slidebal.sim import cell, rollout_cpu, rollout_jax
 from slidebal.sim.simulator import BipedSimulator
 from slidebal.simulator import Settings
@@ -49,3 +50,9 @@ def test_cpu_simulator_runs_a_batch(cells):
     out = BipedSimulator("cpu").run(cells, Settings(duration=0.01))
     assert set(out) == set(BipedSimulator.metrics) and all(len(v) == 2 for v in out.values())
     assert not out["fell"][0]
+
+
+@pytest.mark.skipif(jax.default_backend() == "gpu", reason="the kernel runs there")
+def test_the_pallas_qp_solver_asks_for_a_gpu(cells):
+    with pytest.raises(InputError, match='qp_solver = "pallas" runs on a CUDA GPU.*set qp_solver = "fixed"'):
+        rollout_jax.rollout(cells, Settings(duration=0.04, qp_solver="pallas"))

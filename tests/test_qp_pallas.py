@@ -20,6 +20,11 @@ pallas = jax.jit(lambda P, q, G, h, lb, ub, iterations: solve_qp_pallas(
     P, q, G, h, lb, ub, iterations=iterations, block=32, interpret=True), compiler_options=NO_FUSION)
 fixed = jax.jit(lambda P, q, G, h, lb, ub, iterations: solve_qp_fixed(
     P, q, G, h, lb, ub, iterations=iterations), compiler_options=NO_FUSION)
+ELASTIC = dict(iterations=25, elastic=True, penalty=1e5)
+elastic_pallas = jax.jit(lambda P, q, G, h, lb, ub, warm: solve_qp_pallas(
+    P, q, G, h, lb, ub, warm_start=warm, block=32, interpret=True, **ELASTIC), compiler_options=NO_FUSION)
+elastic_fixed = jax.jit(lambda P, q, G, h, lb, ub, warm: solve_qp_fixed(
+    P, q, G, h, lb, ub, warm_start=warm, **ELASTIC), compiler_options=NO_FUSION)
 
 
 def _member(qp, i):
@@ -111,11 +116,25 @@ def test_float32_agrees_with_solve_qp_fixed():
     np.testing.assert_allclose(solved.x, reference.x, rtol=1e-3, atol=1e-3)
 
 
-def test_elastic_mode_runs_solve_qp_fixed():  # the same jitted program: compiled once
-    qp = random_qp(np.random.default_rng(3), n=3, m=4, batch=(4,))
-    a, b = _numpy(solve_qp_pallas(*_args(qp), elastic=True)), _numpy(solve_qp_fixed(*_args(qp), elastic=True))
-    for u, v in zip(a, b):
-        np.testing.assert_array_equal(u, v)
+def test_elastic_mode_agrees_with_solve_qp_fixed(problems):
+    """The elastic mode, as the controller runs it (penalty far above the multipliers, warm
+    start): on the feasible problems the hard solution, on the infeasible ones (the last row
+    contradicts the first) a solved relaxation; the kernel's iterates as fixed.py's."""
+    G = np.concatenate([problems.G[:, :-1], -problems.G[:, :1]], axis=1)
+    h = np.concatenate([problems.h[:, :-1], -problems.h[:, :1] - 1.0], axis=1)
+    infeasible = problems._replace(G=G, h=h)
+    warm = (np.zeros_like(problems.q), np.zeros_like(problems.h))
+    relaxed = [_numpy(elastic_pallas(*_args(qp), warm)) for qp in (problems, infeasible)]
+    for qp, solution in zip((problems, infeasible), relaxed):
+        assert np.all(solution.status == Status.SOLVED)
+        _assert_same(solution, _numpy(elastic_fixed(*_args(qp), warm)), 1e-6)
+    hard = _numpy(fixed(*_args(problems), 30))
+    for i in range(len(problems.q)):  # the penalty is exact: the hard problem's objective
+        member = _member(problems, i)
+        f, f_hard = objective(member, relaxed[0].x[i]), objective(member, hard.x[i])
+        assert abs(f - f_hard) <= 1e-6 * max(1.0, abs(f_hard)), (i, f, f_hard)
+    violation = np.max(np.einsum("bij,bj->bi", infeasible.G, relaxed[1].x) - infeasible.h, axis=1)
+    assert np.all(violation[np.isfinite(problems.h[:, 0])] > 1e-3)  # the relaxation breaks a row
 
 
 def test_rejects_what_the_kernel_cannot_run(problems):
@@ -125,12 +144,12 @@ def test_rejects_what_the_kernel_cannot_run(problems):
         solve_qp_pallas(problems.P, problems.q, problems.G[:, :0], problems.h[:, :0], problems.lb, problems.ub)
 
 
-@pytest.mark.parametrize("dtype", ["float32", "float64"])
-def test_the_benchmarks_solver_lowers_to_triton(dtype):
+@pytest.mark.parametrize("dtype, elastic", [("float32", False), ("float64", False), ("float32", True)])
+def test_the_benchmarks_solver_lowers_to_triton(dtype, elastic):
     """Every operation of the kernel has a Triton lowering and loads and stores (block,)
     vectors: the Triton module is built on any machine (compiling it needs a GPU)."""
     qp = controller_qps(np.random.default_rng(0), 300, dtype)
-    solve = jax.jit(lambda qp: bench.SOLVERS["pallas"](qp, iterations=15))
+    solve = jax.jit(lambda qp: bench.SOLVERS["pallas"](qp, iterations=15, elastic=elastic))
     try:
         text = solve.trace(qp).lower(lowering_platforms=("cuda",)).as_text()
     except RuntimeError as error:  # jaxlib after 0.10.2 compiles the module while lowering
@@ -144,15 +163,15 @@ ON_GPU = pytest.mark.skipif(jax.default_backend() != "gpu", reason="the kernel i
 
 
 @ON_GPU
-@pytest.mark.parametrize("dtype", ["float32", "float64"])
-def test_the_compiled_kernel_agrees_with_solve_qp_fixed_on_the_gpu(dtype):
+@pytest.mark.parametrize("dtype, options", [("float32", {}), ("float64", {}), ("float32", ELASTIC)])
+def test_the_compiled_kernel_agrees_with_solve_qp_fixed_on_the_gpu(dtype, options):
     """Triton's arithmetic (FMA contraction, float32 division within 2 ulp) against XLA's on the
     same GPU: the same statuses on nearly every member and, where both solved, the same
     objective (1e-4 relative in float32, 1e-6 in float64, the solver's own test tolerances)."""
     qp = controller_qps(np.random.default_rng(4), 5000, dtype)
     with jax.default_device(jax.devices("gpu")[0]):
-        a = _numpy(jax.jit(lambda qp: solve_qp_pallas(*_args(qp), block=128))(qp))
-        b = _numpy(jax.jit(lambda qp: solve_qp_fixed(*_args(qp)))(qp))
+        a = _numpy(jax.jit(lambda qp: solve_qp_pallas(*_args(qp), block=128, **options))(qp))
+        b = _numpy(jax.jit(lambda qp: solve_qp_fixed(*_args(qp), **options))(qp))
     both = (a.status == Status.SOLVED) & (b.status == Status.SOLVED)
     assert np.mean(a.status == b.status) > 0.999 and np.mean(both) > 0.99
     tol = 1e-4 if dtype == "float32" else 1e-6

@@ -20,12 +20,13 @@ the GPU, Triton contracts products and sums into FMAs and divides to within 2 ul
 Triton's minimum and maximum ignore a NaN operand where XLA's return it; the finiteness test
 reads every entry of the new iterate and of the direction, so a NaN still stops its member.
 
-Scope: the kernel covers elastic=False and problems with at least one row of G; elastic=True
-runs fixed.py's XLA loop instead. Float32 and float64 alike.
+Scope: problems with at least one row of G, in the plain and the elastic mode (the elastic
+relaxation t of the G rows and its multipliers w are further lists of vectors, with fixed.py's
+arithmetic on them). Float32 and float64 alike.
 """
 
 from dataclasses import dataclass
-from functools import reduce
+from functools import partial, reduce
 
 import jax
 import jax.numpy as jnp
@@ -38,7 +39,7 @@ from slidebal.qp.types import Solution
 # Throughout: a vector is a (block,) array, one entry per member of the block; a list of k vectors
 # stands for one of fixed.py's (k, B) arrays, a list of lists for (k, l, B). n, m and M = m + 2n as
 # in fixed.py; ipm.Problem, ipm.Iterate and ipm.Residuals hold such lists (A, b, y and equality
-# empty, t, w, elastic and penalty None).
+# empty; t, w, elastic and penalty lists of m vectors in the elastic mode, else None).
 
 
 def _sum(vectors):  # left to right
@@ -66,9 +67,19 @@ def _stack_transpose(G, v):  # C^T v (n,) = G^T v_G - v_lb + v_ub
     return [_sum([G[i][j] * v[i] for i in range(m)]) - v[m + j] + v[m + n + j] for j in range(n)]
 
 
+def _on_G_rows(f, v, *rows):
+    """v (M,) with its first m entries (the G rows) replaced by f(v_i, *rows_i); rows (m,) or
+    longer, of which the first m entries are read, m being the shortest's length."""
+    m = min(len(r) for r in rows)
+    return [f(*args) for args in zip(v[:m], *rows)] + v[m:]
+
+
 def _weights(pr: ipm.Problem, it: ipm.Iterate, delta):
     """fixed._weights: (W, e) of (M,)."""
-    e = [p / (s + delta * z) for p, s, z in zip(pr.present, it.s, it.z)]
+    denominator = [s + delta * z for s, z in zip(it.s, it.z)]
+    if it.t is not None:
+        denominator = _on_G_rows(lambda a, z, t, w: a + z * (t / w), denominator, it.z, it.t, it.w)
+    e = [p / a for p, a in zip(pr.present, denominator)]
     return [z * e_i for z, e_i in zip(it.z, e)], e
 
 
@@ -86,15 +97,26 @@ def _factor(pr: ipm.Problem, W, delta):
     return fixed._cholesky(H)
 
 
-def _direction(pr: ipm.Problem, res: ipm.Residuals, factor, W, e, r_c) -> ipm.Iterate:
-    """fixed._direction without elastic rows: the Newton direction for the complementarity
-    targets s z + (z ds + s dz) = s z + r_c (M,)."""
+def _direction(pr: ipm.Problem, it: ipm.Iterate, res: ipm.Residuals, factor, W, e, r_c, r_ct) -> ipm.Iterate:
+    """fixed._direction: the Newton direction for the complementarity targets
+    s z + (z ds + s dz) = s z + r_c (M,) and, elastic, t w + (w dt + t dw) = t w + r_ct (m,)."""
     Wr = [w * r + e_i * c for w, r, e_i, c in zip(W, res.primal, e, r_c)]
+    if it.t is not None:
+        Wr = _on_G_rows(lambda a, w_i, c, t, r, w: a - w_i * ((c + t * r) / w), Wr, W, r_ct, it.t, res.elastic, it.w)
     dx = fixed._substitute(factor, [-a - b for a, b in zip(res.dual, _stack_transpose(pr.G, Wr))])
     C_dx = _stack_apply(pr.G, dx)
     dz = [w * c + a for w, c, a in zip(W, C_dx, Wr)]
-    ds = [p * (-r - c) for p, r, c in zip(pr.present, res.primal, C_dx)]
-    return ipm.Iterate(dx, ds, dz, [], None, None)
+    ds = [-r - c for r, c in zip(res.primal, C_dx)]
+    if it.t is None:
+        return ipm.Iterate(dx, [p * a for p, a in zip(pr.present, ds)], dz, [], None, None)
+    dt = [(c + t * r + t * a) / w for c, t, r, a, w in zip(r_ct, it.t, res.elastic, dz, it.w)]
+    dw = [-r - a for r, a in zip(res.elastic, dz)]
+    ds = _on_G_rows(lambda a, b: a + b, ds, dt)
+    return ipm.Iterate(dx, [p * a for p, a in zip(pr.present, ds)], dz, [], dt, dw)
+
+
+def _pair_entries(it: ipm.Iterate):  # every slack and multiplier kept positive, one list
+    return [v for pair in ipm._positive_pairs(it) for part in pair for v in part]
 
 
 def _max_step(it: ipm.Iterate, d: ipm.Iterate):
@@ -103,11 +125,11 @@ def _max_step(it: ipm.Iterate, d: ipm.Iterate):
         negative = dv < 0
         return jnp.where(negative, -v / jnp.where(negative, dv, -1.0), jnp.inf)
 
-    return jnp.minimum(1.0, reduce(jnp.minimum, [ratio(v, dv) for v, dv in zip(it.s + it.z, d.s + d.z)]))
+    return jnp.minimum(1.0, reduce(jnp.minimum, [ratio(v, dv) for v, dv in zip(_pair_entries(it), _pair_entries(d))]))
 
 
-def _complementarity(it: ipm.Iterate):
-    return _dot(it.s, it.z)
+def _complementarity(it: ipm.Iterate):  # sum of s z (+ t w)
+    return _sum([_dot(u, v) for u, v in ipm._positive_pairs(it)])
 
 
 def _mehrotra_step(pr: ipm.Problem, pairs, it: ipm.Iterate, res: ipm.Residuals, delta):
@@ -115,13 +137,16 @@ def _mehrotra_step(pr: ipm.Problem, pairs, it: ipm.Iterate, res: ipm.Residuals, 
     W, e = _weights(pr, it, delta)
     factor = _factor(pr, W, delta)
     mu = _complementarity(it) / pairs
-    affine = _direction(pr, res, factor, W, e, [-s * z for s, z in zip(it.s, it.z)])
+    tw = None if it.t is None else [t * w for t, w in zip(it.t, it.w)]
+    affine = _direction(pr, it, res, factor, W, e, [-s * z for s, z in zip(it.s, it.z)],
+                        None if tw is None else [-a for a in tw])
     alpha = _max_step(it, affine)
     mu_affine = _complementarity(ipm._axpy(alpha, affine, it)) / pairs
     sigma_mu = jnp.clip(mu_affine / mu, 0.0, 1.0) ** 3 * mu
-    corrected = _direction(pr, res, factor, W, e,
+    corrected = _direction(pr, it, res, factor, W, e,
                            [p * (sigma_mu - s * z - ds * dz)
-                            for p, s, z, ds, dz in zip(pr.present, it.s, it.z, affine.s, affine.z)])
+                            for p, s, z, ds, dz in zip(pr.present, it.s, it.z, affine.s, affine.z)],
+                           None if tw is None else [sigma_mu - a - dt * dw for a, dt, dw in zip(tw, affine.t, affine.w)])
     alpha = jnp.minimum(1.0, ipm._STEP_TO_BOUNDARY * _max_step(it, corrected))
     return ipm._axpy(alpha, corrected, it), corrected
 
@@ -131,14 +156,21 @@ def _step(pr: ipm.Problem, pairs, it: ipm.Iterate, tol, delta, norm_d, norm_q):
     the direction computed). The products P x, C x, C^T z serve both the residuals
     (fixed._residuals) and the SOLVED test (fixed._solved); norm_d, norm_q are |d|_inf, |q|_inf."""
     Px, Cx, CTz = _matvec(pr.P, it.x), _stack_apply(pr.G, it.x), _stack_transpose(pr.G, it.z)
-    res = ipm.Residuals(dual=[a + b + c for a, b, c in zip(Px, pr.q, CTz)],
-                        primal=[p * (a + s - d) for p, a, s, d in zip(pr.present, Cx, it.s, pr.d)],
-                        equality=[], elastic=None)
+    primal = [a + s - d for a, s, d in zip(Cx, it.s, pr.d)]
     objective = _dot(it.x, [0.5 * a + b for a, b in zip(Px, pr.q)])
+    dual = [a + b + c for a, b, c in zip(Px, pr.q, CTz)]
+    dual_residual = _inf_norm(dual)
+    elastic = None
+    if it.t is not None:
+        primal = _on_G_rows(lambda a, t: a - t, primal, it.t)
+        elastic = [z + w - p for z, w, p in zip(it.z, it.w, pr.penalty)]
+        objective = objective + _dot(pr.penalty, it.t)
+        dual_residual = jnp.maximum(dual_residual, _inf_norm(elastic) / (1.0 + _inf_norm(pr.penalty)))
+    res = ipm.Residuals(dual=dual, primal=[p * a for p, a in zip(pr.present, primal)], equality=[], elastic=elastic)
     primal_scale = 1.0 + jnp.maximum(norm_d, _inf_norm([p * a for p, a in zip(pr.present, Cx)]))
     dual_scale = 1.0 + jnp.maximum(jnp.maximum(norm_q, _inf_norm(Px)), _inf_norm(CTz))
     solved = ((_inf_norm(res.primal) <= tol * primal_scale)
-              & (_inf_norm(res.dual) <= tol * dual_scale)
+              & (dual_residual <= tol * dual_scale)
               & (_complementarity(it) <= tol * (1.0 + jnp.abs(objective))))
     new, direction = _mehrotra_step(pr, pairs, it, res, delta)
     finite = reduce(jnp.logical_and, [jnp.isfinite(v) for v in jax.tree.leaves((new, direction))])
@@ -155,17 +187,23 @@ def _load(ref):
     return entries(())
 
 
-def _kernel(P_ref, q_ref, G_ref, d_ref, present_ref, pairs_ref, x_ref, s_ref, z_ref, iterations_ref, tol_ref,
-            delta_ref, x_out, s_out, z_out, taken_out, dx_out, dz_out):
-    """One block of `block` members: inputs P (n, n, block), q (n, block), G (m, n, block), d and
-    present (M, block), pairs (block,) (ipm._pair_count), the start x (n, block), s and z
-    (M, block), then iterations (int32), tol, delta, each (1,); outputs the last iterate's x, s, z,
-    the steps taken (block,) int32 and the last direction's x and z.
+def _kernel(elastic, *refs):
+    """One block of `block` members. Inputs: P (n, n, block), q (n, block), G (m, n, block), d
+    and present (M, block), pairs (block,) (ipm._pair_count), the start x (n, block), s and z
+    (M, block), if `elastic` (static) the penalty (m, block) and the start t and w (m, block),
+    then iterations (int32), tol, delta, each (1,). Outputs: the last iterate's x, s, z (and t,
+    w), the steps taken (block,) int32 and the last direction's x and z.
 
     The loop carries the iterate and the steps taken. The problem data are loaded in the loop
     body, where they are used, rather than held in registers across iterations; the direction,
     which the loop never reads back, is stored to dx_out, dz_out in every iteration (zeros
     before the first, as fixed._iterate starts from) instead of occupying registers in the carry."""
+    refs = list(refs)
+    P_ref, q_ref, G_ref, d_ref, present_ref, pairs_ref, x_ref, s_ref, z_ref = [refs.pop(0) for _ in range(9)]
+    penalty_ref, t_ref, w_ref = [refs.pop(0) for _ in range(3)] if elastic else (None, None, None)
+    iterations_ref, tol_ref, delta_ref, x_out, s_out, z_out = [refs.pop(0) for _ in range(6)]
+    t_out, w_out = [refs.pop(0) for _ in range(2)] if elastic else (None, None)
+    taken_out, dx_out, dz_out = refs
     tol, delta = tol_ref[0], delta_ref[0]
     norm_d, norm_q = _inf_norm(_load(d_ref)), _inf_norm(_load(q_ref))
     pairs = pairs_ref[:]
@@ -177,20 +215,21 @@ def _kernel(P_ref, q_ref, G_ref, d_ref, present_ref, pairs_ref, x_ref, s_ref, z_
     def iteration(_, carry):
         it, taken = carry
         pr = ipm.Problem(P=_load(P_ref), q=_load(q_ref), G=_load(G_ref), d=_load(d_ref),
-                         present=_load(present_ref), A=[], b=[], penalty=None)
+                         present=_load(present_ref), A=[], b=[], penalty=_load(penalty_ref) if elastic else None)
         new, move, direction = _step(pr, pairs, it, tol, delta, norm_d, norm_q)
         store(dx_out, direction.x)
         store(dz_out, direction.z)
         return jax.tree.map(lambda a, b: jnp.where(move, a, b), new, it), taken + move
 
-    start = ipm.Iterate(_load(x_ref), _load(s_ref), _load(z_ref), [], None, None)
+    start = ipm.Iterate(_load(x_ref), _load(s_ref), _load(z_ref), [],
+                        _load(t_ref) if elastic else None, _load(w_ref) if elastic else None)
     zeros = jnp.zeros_like(pairs)
     store(dx_out, [zeros] * len(start.x))
     store(dz_out, [zeros] * len(start.z))
     it, taken = jax.lax.fori_loop(0, iterations_ref[0], iteration, (start, jnp.zeros(pairs.shape, jnp.int32)))
-    store(x_out, it.x)
-    store(s_out, it.s)
-    store(z_out, it.z)
+    for ref, vectors in zip((x_out, s_out, z_out, t_out, w_out), (it.x, it.s, it.z, it.t, it.w)):
+        if ref is not None:
+            store(ref, vectors)
     taken_out[:] = taken
 
 
@@ -209,20 +248,23 @@ class _PallasLoop:
     interpret: bool
 
     def __call__(self, pr: ipm.Problem, pairs, start: ipm.Iterate, iterations, tol, delta):
-        (n, M), B = (pr.q.shape[0], pr.d.shape[0]), pairs.shape[0]
+        (n, m, M), B = (pr.q.shape[0], pr.G.shape[0], pr.d.shape[0]), pairs.shape[0]
         padded = B + (-B % self.block)
+        elastic = start.t is not None
 
         def pad(a):
             return jnp.pad(a, [(0, 0)] * (a.ndim - 1) + [(0, padded - B)], mode="edge")
 
-        batched = [pad(a) for a in (pr.P, pr.q, pr.G, pr.d, pr.present, pairs, start.x, start.s, start.z)]
+        batched = (pr.P, pr.q, pr.G, pr.d, pr.present, pairs, start.x, start.s, start.z)
+        batched = [pad(a) for a in batched + ((pr.penalty, start.t, start.w) if elastic else ())]
         scalars = [jnp.reshape(v, (1,)) for v in (iterations, tol, delta)]
         dtype = pr.q.dtype
-        out_shape = [jax.ShapeDtypeStruct(shape, dtype) for shape in ((n, padded), (M, padded), (M, padded))]
+        iterate_shapes = ((n, padded), (M, padded), (M, padded)) + ((m, padded),) * (2 if elastic else 0)
+        out_shape = [jax.ShapeDtypeStruct(shape, dtype) for shape in iterate_shapes]
         out_shape += [jax.ShapeDtypeStruct((padded,), jnp.int32)]
         out_shape += [jax.ShapeDtypeStruct(shape, dtype) for shape in ((n, padded), (M, padded))]
         outputs = pl.pallas_call(
-            _kernel, grid=(padded // self.block,), out_shape=out_shape,
+            partial(_kernel, elastic), grid=(padded // self.block,), out_shape=out_shape,
             in_specs=[_batch_block_spec(a.shape, self.block) for a in batched]
             + [pl.BlockSpec((1,), lambda b: (0,))] * len(scalars),
             out_specs=[_batch_block_spec(o.shape, self.block) for o in out_shape],
@@ -230,8 +272,11 @@ class _PallasLoop:
             compiler_params=pltriton.CompilerParams(num_warps=min(32, max(1, self.block // 32)), num_stages=1),
             interpret=self.interpret,
         )(*batched, *scalars)
-        x, s, z, taken, dx, dz = [a[..., :B] for a in outputs]
-        return ipm.Iterate(x, s, z, start.y, None, None), taken, dx, dz
+        outputs = [a[..., :B] for a in outputs]
+        x, s, z = outputs[:3]
+        t, w = outputs[3:5] if elastic else (None, None)
+        taken, dx, dz = outputs[-3:]
+        return ipm.Iterate(x, s, z, start.y, t, w), taken, dx, dz
 
 
 def solve_qp_pallas(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None, regularization=None,
@@ -246,14 +291,12 @@ def solve_qp_pallas(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None
     instead, on any backend (for tests on the CPU). Compile that program with XLA's fusion pass
     off, compiler_options={"xla_disable_hlo_passes": "fusion"} on the outermost jax.jit: XLA:CPU's
     fusion duplicates the unrolled kernel into hundreds of large fusions (minutes and more than
-    20 GB to compile at the controller shape), without it it compiles in about 30 s.
-    elastic=True runs fixed.py's XLA loop, not the kernel. Jit-able with elastic, ruiz_passes,
-    scale_cost, block and interpret static.
+    20 GB to compile at the controller shape), without it it compiles in about 30 s. Jit-able
+    with elastic, ruiz_passes, scale_cost, block and interpret static.
     """
     if block < 1 or block & (block - 1):
         raise ValueError(f"block must be a power of 2, got {block}")
     if jnp.shape(G)[-2] == 0:
         raise ValueError("solve_qp_pallas needs at least one row of G")
-    loop = fixed._iterate if elastic else _PallasLoop(block, interpret)
-    return fixed._solve(loop, P, q, G, h, lb, ub, iterations, tol, tol_inf, regularization, elastic, penalty,
-                        warm_start, ruiz_passes, scale_cost)
+    return fixed._solve(_PallasLoop(block, interpret), P, q, G, h, lb, ub, iterations, tol, tol_inf, regularization,
+                        elastic, penalty, warm_start, ruiz_passes, scale_cost)

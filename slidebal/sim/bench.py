@@ -18,7 +18,7 @@ import jax
 import numpy as np
 
 from slidebal.sim import cell, rollout_jax
-from slidebal.simulator import Settings
+from slidebal.simulator import SETTING_CHOICES, Settings
 
 
 def _cells(batch: int) -> dict[str, np.ndarray]:
@@ -31,10 +31,10 @@ def _cells(batch: int) -> dict[str, np.ndarray]:
     return cells
 
 
-def measure(batch: int, dtype: str, duration: float) -> dict:
+def measure(batch: int, dtype: str, duration: float, qp_solver: str = "fixed") -> dict:
     from slidebal.devices import shard
 
-    settings = Settings(duration=duration, dtype=dtype)
+    settings = Settings(duration=duration, dtype=dtype, qp_solver=qp_solver)
     cells = shard(_cells(batch))
     t0 = time.perf_counter()
     jax.block_until_ready(rollout_jax.rollout(cells, settings))
@@ -50,7 +50,7 @@ def measure(batch: int, dtype: str, duration: float) -> dict:
     return dict(part="rollout", device=jax.devices()[0].device_kind, devices=jax.device_count(), batch=batch,
                 dtype=dtype, steps=steps, rate=batch * steps / wall, compile_s=first - wall, wall_s=wall,
                 fell_fraction=float(np.mean(np.asarray(metrics["fell"]))), qp_unsolved_fraction=float(unsolved),
-                qp=rollout_jax.QP_CALL)
+                qp=rollout_jax.qp_call(settings))
 
 
 def main(argv=None) -> int:
@@ -58,11 +58,13 @@ def main(argv=None) -> int:
     ap.add_argument("--batches", type=int, nargs="+", default=[256, 4096])
     ap.add_argument("--dtypes", nargs="+", default=["float32"], choices=["float32", "float64"])
     ap.add_argument("--duration", type=float, default=0.5, help="[s] simulated time per instance")
+    ap.add_argument("--qp-solver", default="fixed", choices=SETTING_CHOICES["qp_solver"],
+                    help="the controller's batch QP solver (Settings.qp_solver; pallas: a CUDA GPU)")
     ap.add_argument("--json", help="append JSON lines here")
     args = ap.parse_args(argv)
     for dtype in args.dtypes:
         for batch in args.batches:
-            rec = measure(batch, dtype, args.duration)
+            rec = measure(batch, dtype, args.duration, args.qp_solver)
             print(f"{rec['device']:>24} B={batch:>7} {dtype}: {rec['rate']:.3e} instance-steps/s "
                   f"(compile {rec['compile_s']:.1f} s, run {rec['wall_s']:.2f} s, fell {rec['fell_fraction']:.2f}, "
                   f"QP unsolved {rec['qp_unsolved_fraction']:.3f})",

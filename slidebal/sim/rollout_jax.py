@@ -3,8 +3,9 @@
 `rollout(cells, settings)` runs a batch of episodes in one compiled program: everything a cell
 varies is a traced (B,) array; the episode length, rates, dtype and whether to keep traces are
 static. Programs are cached per (settings, batch shape) and by JAX's persistent compilation cache.
-Each control step solves the whole batch's QPs in one call of the batch-minor solver (solve_batch:
-solve_qp_fixed through qp.per_problem, warm-started from each instance's previous solution).
+Each control step solves the whole batch's QPs in one call of the batch-minor solver (SOLVE_BATCH:
+solve_qp_fixed, or solve_qp_pallas, through qp.per_problem, warm-started from each instance's
+previous solution).
 """
 
 from __future__ import annotations
@@ -19,23 +20,29 @@ import mujoco
 from mujoco import mjx
 
 from slidebal import kinematics, model, plant
+from slidebal.errors import InputError
 from slidebal.params import BipedParams
-from slidebal.qp import per_problem, solve_qp_fixed
+from slidebal.qp import per_problem, solve_qp_fixed, solve_qp_pallas
 from slidebal.sim import episode, observe
 from slidebal.simulator import Settings
 
 
-# How the controller's QP is solved here, as `slidebal bench rollout` records it (episode.FIXED_QP_OPTIONS).
-QP_CALL = dict(solver="solve_qp_fixed", warm_start=True, **episode.FIXED_QP_OPTIONS)
+def _per_problem(solve):
+    """solve (solve_qp_fixed or solve_qp_pallas) as solve(P, q, G, h, lb, ub, warm_x (n,), warm_z (m,))
+    -> Solution of one instance's QP with the controller's options, which under jax.vmap is one
+    call on the whole batch (qp.per_problem)."""
+    def batch(P, q, G, h, lb, ub, warm_x, warm_z):
+        return solve(P, q, G, h, lb, ub, warm_start=(warm_x, warm_z), **episode.FIXED_QP_OPTIONS)
+
+    return per_problem(batch)
 
 
-def _solve_fixed(P, q, G, h, lb, ub, warm_x, warm_z):
-    return solve_qp_fixed(P, q, G, h, lb, ub, warm_start=(warm_x, warm_z), **episode.FIXED_QP_OPTIONS)
+SOLVE_BATCH = {"fixed": _per_problem(solve_qp_fixed), "pallas": _per_problem(solve_qp_pallas)}  # Settings.qp_solver
 
 
-# solve_batch(P, q, G, h, lb, ub, warm_x (n,), warm_z (m,)) -> Solution of one instance's QP; under
-# jax.vmap one solve_qp_fixed call on the batch
-solve_batch = per_problem(_solve_fixed)
+def qp_call(settings: Settings) -> dict:
+    """How the controller's QP is solved, as `slidebal bench rollout` records it."""
+    return dict(solver=f"solve_qp_{settings.qp_solver}", warm_start=True, **episode.FIXED_QP_OPTIONS)
 
 
 class Carry(NamedTuple):
@@ -74,7 +81,7 @@ def _control_step(mx, ids: observe.Ids, ctx, carry: Carry, t, dt, settings: Sett
     q, qdot = plant.controller_joints(d.qpos, d.qvel)
     kin, dyn = episode.quantities(ctx, q, qdot)
     pr, qp = episode.prepare(ctx, kin, dyn, q)
-    sol = solve_batch(qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub, *carry.qp_start)
+    sol = SOLVE_BATCH[settings.qp_solver](qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub, *carry.qp_start)
     tau, state, info = episode.finish(ctx, pr, qp, sol.x, sol.converged, carry.state, q, qdot, dt)
     for _ in range(settings.control_every):
         d = plant.step(mx, d, tau.astype(d.ctrl.dtype))
@@ -132,6 +139,9 @@ def _program(settings: Settings, p: BipedParams, keep_trace: bool):
 
 def rollout(cells, settings: Settings, p: BipedParams = BipedParams(), keep_trace: bool = False):
     """cells: parameter name -> (B,) arrays (NumPy or sharded jax.Array). Returns (metrics, trace)."""
+    if settings.qp_solver == "pallas" and jax.default_backend() != "gpu":
+        raise InputError(f"settings.qp_solver = \"pallas\" runs on a CUDA GPU, and JAX's backend here is "
+                         f"{jax.default_backend()}: set qp_solver = \"fixed\" (the default)")
     p = dataclasses.replace(p, timestep=settings.sim_dt)
     with jax.enable_x64(settings.dtype == "float64"):
         return _program(settings, p, keep_trace)(dict(cells))
