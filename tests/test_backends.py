@@ -1,11 +1,14 @@
 """The jax backend (MJX + JAX QP) and the cpu reference (MuJoCo C + Clarabel) on the same episodes."""
 
+import dataclasses
+
 import jax
 import numpy as np
 import pytest
 
 import slidebal  # noqa: F401
 from slidebal.errors import InputError
+from slidebal.params import BipedParams
 from slidebal.sim import cell, rollout_cpu, rollout_jax
 from slidebal.sim.simulator import BipedSimulator
 from slidebal.simulator import Settings
@@ -56,3 +59,18 @@ def test_cpu_simulator_runs_a_batch(cells):
 def test_the_pallas_qp_solver_asks_for_a_gpu(cells):
     with pytest.raises(InputError, match='qp_solver = "pallas" runs on a CUDA GPU.*set qp_solver = "fixed"'):
         rollout_jax.rollout(cells, Settings(duration=0.04, qp_solver="pallas"))
+
+
+def test_the_pallas_qp_solver_is_one_triton_kernel_in_the_loop():
+    """The closed loop with qp_solver = "pallas", lowered for a CUDA GPU (built on any machine):
+    the batch's QPs of a control step are the one Triton call inside the time loop."""
+    settings = Settings(duration=0.02, dtype="float32", qp_solver="pallas")
+    p = dataclasses.replace(BipedParams(), timestep=settings.sim_dt)
+    program = rollout_jax._program(settings, p, False)
+    try:
+        text = program.trace(dict(cell.defaults(4))).lower(lowering_platforms=("cuda",)).as_text()
+    except RuntimeError as error:  # jaxlib after 0.10.2 compiles Triton modules while lowering
+        if "Triton compilation handler" not in str(error):
+            raise
+        pytest.skip("this jaxlib compiles Triton modules while lowering, which needs a GPU")
+    assert text.count("__gpu$xla.gpu.triton") == 1
