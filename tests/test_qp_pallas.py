@@ -39,6 +39,14 @@ def _numpy(solution):
     return jax.tree.map(np.asarray, solution)
 
 
+def _infeasible(qp):
+    """qp with its last row of G replaced by the negated first, 1 beyond it: no x satisfies both
+    where the first row is present."""
+    G = np.concatenate([qp.G[:, :-1], -qp.G[:, :1]], axis=1)
+    h = np.concatenate([qp.h[:, :-1], -qp.h[:, :1] - 1.0], axis=1)
+    return qp._replace(G=G, h=h)
+
+
 def _assert_same(a, b, tol):
     np.testing.assert_array_equal(a.status, b.status)
     np.testing.assert_array_equal(a.iterations, b.iterations)
@@ -99,9 +107,7 @@ def test_traced_iteration_counts_agree_with_solve_qp_fixed(problems):
     capped = _numpy(pallas(*_args(problems), 2))
     assert np.all(capped.status == Status.MAX_ITER) and np.all(np.isfinite(capped.x))
     _assert_same(capped, _numpy(fixed(*_args(problems), 2)), 1e-6)
-    G = np.concatenate([problems.G[:, :-1], -problems.G[:, :1]], axis=1)
-    h = np.concatenate([problems.h[:, :-1], -problems.h[:, :1] - 1.0], axis=1)
-    infeasible = problems._replace(G=G, h=h)
+    infeasible = _infeasible(problems)
     solved = _numpy(pallas(*_args(infeasible), 30))
     assert np.all(solved.status[np.isfinite(problems.h[:, 0])] == Status.PRIMAL_INFEASIBLE)
     _assert_same(solved, _numpy(fixed(*_args(infeasible), 30)), 1e-6)
@@ -120,9 +126,7 @@ def test_elastic_mode_agrees_with_solve_qp_fixed(problems):
     """The elastic mode, as the controller runs it (penalty far above the multipliers, warm
     start): on the feasible problems the hard solution, on the infeasible ones (the last row
     contradicts the first) a solved relaxation; the kernel's iterates as fixed.py's."""
-    G = np.concatenate([problems.G[:, :-1], -problems.G[:, :1]], axis=1)
-    h = np.concatenate([problems.h[:, :-1], -problems.h[:, :1] - 1.0], axis=1)
-    infeasible = problems._replace(G=G, h=h)
+    infeasible = _infeasible(problems)
     warm = (np.zeros_like(problems.q), np.zeros_like(problems.h))
     relaxed = [_numpy(elastic_pallas(*_args(qp), warm)) for qp in (problems, infeasible)]
     for qp, solution in zip((problems, infeasible), relaxed):
