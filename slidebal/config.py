@@ -24,6 +24,10 @@ A config (see docs/sweeps.md for the full reference):
     name = "lateral"
     dx = 0.0
     dy = 0.07
+    [sample]                  # optional: `count` settings drawn at random (a Latin hypercube),
+    count = 64                # each crossed with the grid and the cases
+    seed = 0
+    com_kp = {low = 15.0, high = 120.0, log = true}
 """
 
 from __future__ import annotations
@@ -39,6 +43,8 @@ from typing import Annotated, Any, Literal, Mapping, Union
 import numpy as np
 import pydantic
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
+
+from scipy.stats import qmc
 
 from slidebal.errors import InputError
 from slidebal.plants import BACKENDS, PLANTS
@@ -110,6 +116,56 @@ class Case(BaseModel):
         return dict(self.__pydantic_extra__)
 
 
+class Span(BaseModel):
+    """A sampled parameter's interval [low, high); log: uniform in log(value) instead of value."""
+
+    model_config = _STRICT
+    low: float
+    high: float
+    log: bool = False
+
+    @pydantic.model_validator(mode="after")
+    def _ordered(self) -> Span:
+        if not self.high > self.low:
+            raise ValueError(f"high ({self.high:g}) must exceed low ({self.low:g}); swap them or widen the span")
+        if self.log and self.low <= 0:
+            raise ValueError(f"log = true needs low > 0 (got {self.low:g}); use a positive low or log = false")
+        return self
+
+    def values(self, u: np.ndarray) -> np.ndarray:
+        """The span's points at fractions u in [0, 1)."""
+        if self.log:
+            return np.exp(np.log(self.low) + u * (np.log(self.high) - np.log(self.low)))
+        return self.low + u * (self.high - self.low)
+
+
+class Sample(BaseModel):
+    """`count` settings of the parameters named (each name -> its Span), drawn together as a
+    scrambled Latin hypercube (scipy.stats.qmc, seeded): every parameter's span is cut into `count`
+    equal strata and each stratum is drawn once, so few draws still cover every span evenly."""
+
+    model_config = ConfigDict(strict=True, extra="allow", allow_inf_nan=False)
+    count: int = Field(ge=1)
+    seed: int = Field(default=0, ge=0)
+    __pydantic_extra__: dict[str, Span]
+
+    @pydantic.model_validator(mode="after")
+    def _some_parameter(self) -> Sample:
+        if not self.__pydantic_extra__:
+            raise ValueError("names no parameter to sample; add one, e.g. com_kp = {low = 15.0, high = 120.0}")
+        return self
+
+    def spans(self) -> dict[str, Span]:
+        return dict(self.__pydantic_extra__)
+
+    def draws(self) -> list[dict[str, float]]:
+        """The `count` settings, each parameter name -> value (rounded to DECIMALS), in draw order."""
+        spans = self.spans()
+        u = qmc.LatinHypercube(d=len(spans), seed=self.seed).random(self.count)  # (count, d) in [0, 1)
+        columns = {name: np.round(span.values(u[:, k]), DECIMALS) for k, (name, span) in enumerate(spans.items())}
+        return [{name: float(v[i]) for name, v in columns.items()} for i in range(self.count)]
+
+
 def _settings_fields() -> dict[str, Any]:
     """Settings' fields as a pydantic model's fields, with the constraints each needs."""
     constraints = {
@@ -143,6 +199,7 @@ class SweepConfig(BaseModel):
     settings: SettingsTable = Field(default_factory=SettingsTable)
     grid: dict[str, Axis] = Field(default_factory=dict)
     case: list[Case] = Field(default_factory=list)
+    sample: Sample | None = None
 
     # Where each value came from, for error messages: the file, and the keys set by overrides.
     _source: str = pydantic.PrivateAttr("<config>")
@@ -280,7 +337,8 @@ def _explain(error: Mapping, key: str) -> str:
 
 def _known_keys(key: str) -> list[str]:
     parent = key.rsplit(".", 1)[0] if "." in key else ""
-    model = {"": SweepConfig, "settings": SettingsTable}.get(parent, Range)
+    models = {"": SweepConfig, "settings": SettingsTable, "sample": Sample}
+    model = models.get(parent, Span if parent.startswith("sample.") else Range)
     return list(model.model_fields)
 
 
@@ -306,6 +364,16 @@ def check(config: SweepConfig, parameters: tuple[Parameter, ...], plant: str) ->
             if name in config.grid:
                 raise config.fail(key, f"{name} is also in [grid]; set it in one place")
             _check_value(config, key, table[name], value)
+    for name, span in (config.sample.spans() if config.sample else {}).items():
+        key = f"sample.{name}"
+        if name not in table:
+            raise config.fail(key, f"unknown parameter of plant {plant!r}; use one of: {known}")
+        if table[name].choices:
+            raise config.fail(key, f"is categorical; list its values in [grid] instead, e.g. {list(table[name].choices)}")
+        if name in config.grid or any(name in case.values() for case in config.case):
+            raise config.fail(key, f"{name} is also in [grid] or a case; set it in one place")
+        for end in ("low", "high"):
+            _check_value(config, f"{key}.{end}", table[name], getattr(span, end))
 
 
 def _check_value(config: SweepConfig, key: str, p: Parameter, value: Any) -> None:

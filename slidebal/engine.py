@@ -222,6 +222,8 @@ def describe(plan: Plan) -> str:
     n_batches = grid.round_up(n_todo, plan.batch_size) // plan.batch_size
     axes = ", ".join(f"{name} x{len(values)}" for name, values in cfg.axes().items()) or "none"
     cases = f"{len(cfg.case)} cases ({', '.join(c.name for c in cfg.case)}) x " if cfg.case else ""
+    if cfg.sample:
+        cases += f"{cfg.sample.count} sampled settings of {', '.join(cfg.sample.spans())} (seed {cfg.sample.seed}) x "
     seconds = progress.estimate(progress.machine_key(cfg.plant, plan.backend), n_todo * plan.steps_per_cell)
     estimate = (
         f"~{_readable(seconds)} on this machine (from its earlier runs)"

@@ -37,27 +37,30 @@ def defaults(parameters: tuple[Parameter, ...]) -> dict[str, float | str]:
 
 
 def expand(config: SweepConfig, parameters: tuple[Parameter, ...]) -> pd.DataFrame:
-    """All cells (cases x Cartesian product of the grid axes), one row each.
+    """All cells (cases x sampled settings x Cartesian product of the grid axes), one row each.
 
-    Columns: cell_id, case (only if the config has cases), then every parameter (numbers as float,
-    categorical as choice names). Raises InputError if two cells coincide.
+    Columns: cell_id, case (only if the config has cases), sample (the setting's draw index, only if
+    it has a [sample]), then every parameter (numbers as float, categorical as choice names).
+    Raises InputError if two cells coincide.
     """
     axes = config.axes()
     base = defaults(parameters)
+    draws = list(enumerate(config.sample.draws())) if config.sample else [(None, {})]
     rows = []
     for case in config.case or [None]:
-        fixed = base | (case.values() if case else {})
-        for combination in itertools.product(*axes.values()):
-            values = fixed | dict(zip(axes, combination))
-            named = {"case": case.name} if case else {}
-            rows.append({"cell_id": cell_id(values), **named, **values})
+        for index, drawn in draws:
+            fixed = base | (case.values() if case else {}) | drawn
+            named = ({"case": case.name} if case else {}) | ({"sample": index} if config.sample else {})
+            for combination in itertools.product(*axes.values()):
+                values = fixed | dict(zip(axes, combination))
+                rows.append({"cell_id": cell_id(values), **named, **values})
     cells = pd.DataFrame(rows)
     for p in parameters:
         if not p.choices:
             cells[p.name] = cells[p.name].astype(np.float64)
     repeated = cells[cells.duplicated("cell_id", keep=False)]
     if len(repeated):
-        first = repeated.iloc[0].drop(["cell_id", "case"], errors="ignore").to_dict()
+        first = repeated.iloc[0].drop(["cell_id", "case", "sample"], errors="ignore").to_dict()
         raise config.fail(
             "grid" if not config.case else "case",
             f"{len(repeated)} cells share their parameter values (e.g. {first}); remove the repeated values or cases",

@@ -6,7 +6,9 @@ config.resolved.json if present): PNG figures and a one-page report.html.
 - settle_time.png: mean settle time of the successful cells over dx x dy, same panels;
 - success_vs_<parameter>.png: success rate against each other varied parameter with >= 3 values
   (e.g. mass_error), one line per combination of the varied parameters with few values
-  (controller, sliding on/off); the map and curves average over whatever else varies.
+  (controller, sliding on/off); the map and curves average over whatever else varies;
+- samples.png (a sweep with [sample]): per sampled parameter, each drawn setting's value against
+  how many of its cells succeeded, and a table of the settings that succeeded most often.
 """
 
 from __future__ import annotations
@@ -19,12 +21,15 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
+from matplotlib.ticker import MaxNLocator
 
 from slidebal.errors import InputError
 from slidebal.store import CELLS, RESOLVED
 
 MAP = ("dx", "dy")  # [m] the basin map's axes
 PANEL = "controller"
+SAMPLE = "sample"  # the column of a sampled setting's draw index (grid.expand)
+BEST = 10  # rows of the best-samples table
 RATIO = ("sliding", "static")  # basin area ratio reported as RATIO[0] / RATIO[1]
 FEW = 4  # a varied parameter with at most this many values splits curves into lines
 REPORT = "report.html"
@@ -61,7 +66,37 @@ def varied(cells: pd.DataFrame, resolved: dict) -> list[str]:
     """The parameter columns with more than one value, in table order."""
     parameters = {p["name"] for p in resolved.get("parameters", [])}
     candidates = [c for c in cells.columns if c in parameters] if parameters else list(cells.columns)
-    return [c for c in candidates if cells[c].nunique() > 1 and c not in ("cell_id", "backend")]
+    return [c for c in candidates if cells[c].nunique() > 1 and c not in ("cell_id", "backend", SAMPLE)]
+
+
+def _sampled(cells: pd.DataFrame, resolved: dict) -> dict[str, bool]:
+    """The sampled parameters of a sweep with [sample], name -> whether drawn on a log scale."""
+    spans = resolved.get("config", {}).get("sample") or {}
+    return {name: bool(span.get("log")) for name, span in spans.items() if isinstance(span, dict) and name in cells}
+
+
+def sample_table(cells: pd.DataFrame, sampled: list[str]) -> pd.DataFrame:
+    """One row per drawn setting: its sampled values and how many of its cells succeeded, most first."""
+    grouped = cells.groupby(SAMPLE)
+    table = grouped[sampled].first().assign(successes=grouped["success"].sum().astype(int), cells=grouped.size())
+    return table.sort_values("successes", ascending=False, kind="stable")
+
+
+def _samples_figure(table: pd.DataFrame, sampled: dict[str, bool], units: dict) -> Figure:
+    columns = min(3, len(sampled))
+    rows = -(-len(sampled) // columns)
+    figure = Figure(figsize=(4 * columns, 3 * rows), layout="constrained")
+    axes = figure.subplots(rows, columns, squeeze=False).ravel()
+    jitter = np.random.default_rng(0).uniform(-0.15, 0.15, len(table))  # keeps equal counts apart
+    for ax, (name, log) in zip(axes, sampled.items()):
+        ax.scatter(table[name], table["successes"] + jitter, s=10, alpha=0.6)
+        ax.set(xlabel=_label(name, units), ylabel="successful cells", xscale="log" if log else "linear",
+               ylim=(-0.5, table["cells"].max() + 0.5))
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+    for ax in axes[len(sampled):]:
+        ax.set_axis_off()
+    figure.suptitle(f"{len(table)} sampled settings, each of {table['cells'].max()} cells")
+    return figure
 
 
 def _units(resolved: dict) -> dict[str, str]:
@@ -159,8 +194,13 @@ def build_report(folder: pathlib.Path) -> pathlib.Path:
     cells, resolved = read(folder)
     names, units = varied(cells, resolved), _units(resolved)
     has_map = all(m in names for m in MAP)
-    figures = _curve_figures(cells, names, units)
-    notes = []
+    sampled = _sampled(cells, resolved) if SAMPLE in cells else {}
+    figures = _curve_figures(cells, [n for n in names if n not in sampled], units)
+    notes, best = [], None
+    if sampled:
+        table = sample_table(cells, list(sampled))
+        figures["samples.png"] = _samples_figure(table, sampled, units)
+        best = table.head(BEST)
     if has_map:
         others = [n for n in names if n not in (*MAP, PANEL)]
         mean_over = f" (mean over {', '.join(others)})" if others else ""
@@ -180,12 +220,13 @@ def build_report(folder: pathlib.Path) -> pathlib.Path:
     for name, figure in figures.items():
         figure.savefig(folder / name, dpi=110)
     title = resolved.get("config", {}).get("name", folder.name)
-    page = _html(title, summary(cells, has_map), notes, list(figures), resolved)
+    page = _html(title, summary(cells, has_map), notes, list(figures), resolved, best)
     (folder / REPORT).write_text(page)
     return folder / REPORT
 
 
-def _html(title: str, table: pd.DataFrame, notes: list[str], figures: list[str], resolved: dict) -> str:
+def _html(title: str, table: pd.DataFrame, notes: list[str], figures: list[str], resolved: dict,
+          best: pd.DataFrame | None) -> str:
     config = resolved.get("config", {})
     facts = {
         "plant": config.get("plant"),
@@ -205,6 +246,7 @@ td,th{{border:1px solid #ccc;padding:2px 8px;text-align:left}} img{{max-width:10
 <body><h1>Sweep {html.escape(title)}</h1>
 <h2>Summary</h2>{table.to_html(float_format=lambda v: f"{v:.4g}")}
 {"".join(f"<p>{html.escape(n)}</p>" for n in notes)}
+{"" if best is None else f"<h2>Most successful sampled settings</h2>{best.to_html(float_format=lambda v: f'{v:.4g}')}"}
 <h2>Figures</h2>{images or "<p>no figures: no dx x dy grid or parameter with 3+ values varies</p>"}
 <h2>Provenance</h2><table>{rows}</table>
 </body></html>

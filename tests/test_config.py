@@ -29,6 +29,13 @@ BAD = [
     ("[[case]]\ndx = 0.1", ["case[0].name: required; add it"]),
     ("grid = 3", ["grid: must be a table"]),
     ("name = ", ["not valid TOML", "fix the syntax"]),
+    ("[sample]\ndx = {low = 0.0, high = 0.1}", ["sample.count: required; add it"]),
+    ("[sample]\ncount = 0\ndx = {low = 0.0, high = 0.1}", ["sample.count: must be >= 1"]),
+    ("[sample]\ncount = 8", ["sample: names no parameter to sample", "add one"]),
+    ("[sample]\ncount = 8\ndx = {low = 0.1, high = 0.0}", ["sample.dx: high (0) must exceed low (0.1)"]),
+    ("[sample]\ncount = 8\ndx = {low = 0.0, high = 0.1, log = true}", ["sample.dx: log = true needs low > 0"]),
+    ("[sample]\ncount = 8\ndx = {low = 0.0, high = 0.1, lg = true}", ["sample.dx.lg: unknown key", "low, high, log"]),
+    ("[sample]\ncount = 8\ndx = [0.0, 0.1]", ["sample.dx: must be a table"]),
 ]
 
 
@@ -54,6 +61,10 @@ BAD_VALUES = [
     ("[grid]\ndx = [0.1]\n[[case]]\nname = 'a'\ndx = 0.2", ["case[0].dx: dx is also in [grid]"]),
     ("[[case]]\nname = 'a'\ndx = 0.1\n[[case]]\nname = 'a'\ndx = 0.2", ["case[1].name: 'a' names two cases"]),
     ("[[case]]\nname = 'a'\ndy = inf", ["case[0].dy: dy must be a finite number"]),
+    ("[sample]\ncount = 4\nfoo = {low = 0.0, high = 1.0}", ["sample.foo: unknown parameter of plant 'fake'"]),
+    ("[sample]\ncount = 4\ncontroller = {low = 0.0, high = 1.0}", ["sample.controller: is categorical"]),
+    ("[sample]\ncount = 4\ndx = {low = 0.0, high = 0.9}", ["sample.dx.high: dx = 0.9 is outside [-0.5, 0.5]"]),
+    ("[grid]\ndx = [0.1]\n[sample]\ncount = 4\ndx = {low = 0.0, high = 0.2}", ["sample.dx: dx is also in [grid] or a case"]),
 ]
 
 
@@ -129,7 +140,8 @@ def _fake_plant_sweeps():
     names = {p.name for p in fake.PARAMETERS}
     def keys(path):
         doc = tomllib.loads(path.read_text())
-        return set(doc.get("grid", {})) | {k for case in doc.get("case", []) for k in case if k != "name"}
+        sampled = set(doc.get("sample", {})) - {"count", "seed"}
+        return set(doc.get("grid", {})) | sampled | {k for case in doc.get("case", []) for k in case if k != "name"}
     return [p for p in sorted(SWEEPS.glob("*.toml")) if keys(p) <= names]
 
 

@@ -26,6 +26,37 @@ def test_cases_cross_the_grid_and_are_named():
     assert list(cells["dx"]) == [0.0, 0.0, 0.25, 0.25]
 
 
+SAMPLE = {"count": 16, "seed": 5, "mass_error": {"low": 0.5, "high": 2.0, "log": True}, "dy": {"low": -0.1, "high": 0.1}}
+
+
+def sampled(sample: dict, cases: list | None = None):
+    table = {"grid": {"controller": ["sliding", "static"]}, "case": cases or [], "sample": sample}
+    return grid.expand(config.load(table), fake.PARAMETERS)
+
+
+def test_samples_cross_the_grid_and_the_cases():
+    cells = sampled(SAMPLE, [{"name": "a", "dx": 0.0}, {"name": "b", "dx": 0.2}])
+    assert len(cells) == 2 * 16 * 2 and cells["cell_id"].is_unique
+    assert list(cells.columns[:3]) == ["cell_id", "case", "sample"]
+    for _, one in cells.groupby(["case", "sample"]):  # a setting's cells share its drawn values
+        assert list(one["controller"]) == ["sliding", "static"] and one["mass_error"].nunique() == 1
+    a, b = (cells[cells["case"] == name].set_index(["sample", "controller"]) for name in "ab")
+    assert (a["mass_error"] == b["mass_error"]).all()  # the same draws in every case
+
+
+def test_samples_stratify_each_span_on_its_scale():
+    values = sampled(SAMPLE).groupby("sample")[["mass_error", "dy"]].first()
+    # a Latin hypercube: each of the count equal strata of a span (in log for log spans) holds one draw
+    for column, u in (("dy", (values["dy"] + 0.1) / 0.2), ("mass_error", np.log(values["mass_error"] / 0.5) / np.log(4))):
+        assert sorted(np.floor(u * 16).astype(int)) == list(range(16)), column
+
+
+def test_samples_are_fixed_by_the_seed():
+    first, again = sampled(SAMPLE), sampled(dict(SAMPLE))
+    assert list(first["cell_id"]) == list(again["cell_id"])
+    assert not set(first["cell_id"]) & set(sampled(SAMPLE | {"seed": 6})["cell_id"])
+
+
 def test_ids_do_not_depend_on_grid_order():
     reordered = {"controller": ["static", "sliding"], "dy": [0.05, 0.0, -0.05], "dx": [0.2, -0.1, 0.0]}
     by_id = lambda cells: cells.set_index("cell_id").sort_index()[["dx", "dy", "controller"]]

@@ -64,3 +64,22 @@ def test_support_polygon_surrounds_the_ankle():
 def test_a_folder_without_cells_is_an_input_error(tmp_path):
     with pytest.raises(InputError, match="has no cells.parquet or cells.csv"):
         report.build_report(tmp_path)
+
+
+def test_sampled_settings_get_a_figure_and_a_ranking(tmp_path):
+    table = {
+        "plant": "fake",
+        "settings": {"duration": 1.0},
+        "grid": {"controller": "static", "dx": [0.0, 0.3]},
+        "sample": {"count": 12, "static_com_kp": {"low": 1.0, "high": 3000.0, "log": True}},
+    }
+    run_sweep(table, out=str(tmp_path / "out"), progress_bar=False)
+    page = (tmp_path / "out" / "report.html").read_text()
+    assert (tmp_path / "out" / "samples.png").stat().st_size > 1000 and 'src="samples.png"' in page
+    assert "Most successful sampled settings" in page
+    assert not (tmp_path / "out" / "success_vs_static_com_kp.png").exists()  # 12 values: a scatter, no curve
+    cells, _ = report.read(tmp_path / "out")
+    ranking = report.sample_table(cells, ["static_com_kp"])
+    assert len(ranking) == 12 and ranking["cells"].eq(2).all()
+    assert ranking["successes"].is_monotonic_decreasing
+    assert ranking["successes"].to_dict() == cells.groupby("sample")["success"].sum().to_dict()
