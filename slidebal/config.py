@@ -43,7 +43,6 @@ from typing import Annotated, Any, Literal, Mapping, Union
 import numpy as np
 import pydantic
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
-
 from scipy.stats import qmc
 
 from slidebal.errors import InputError
@@ -337,8 +336,7 @@ def _explain(error: Mapping, key: str) -> str:
 
 def _known_keys(key: str) -> list[str]:
     parent = key.rsplit(".", 1)[0] if "." in key else ""
-    models = {"": SweepConfig, "settings": SettingsTable, "sample": Sample}
-    model = models.get(parent, Span if parent.startswith("sample.") else Range)
+    model = {"": SweepConfig, "settings": SettingsTable}.get(parent, Span if parent.startswith("sample.") else Range)
     return list(model.model_fields)
 
 
