@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
-from matplotlib.ticker import MaxNLocator
+from matplotlib.ticker import MaxNLocator, NullFormatter
 
 from slidebal.errors import InputError
 from slidebal.store import CELLS, RESOLVED
@@ -93,6 +93,7 @@ def _samples_figure(table: pd.DataFrame, sampled: dict[str, bool], units: dict) 
         ax.set(xlabel=_label(name, units), ylabel="successful cells", xscale="log" if log else "linear",
                ylim=(-0.5, table["cells"].max() + 0.5))
         ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.xaxis.set_minor_formatter(NullFormatter())  # log axes: decades only, no crowded minor labels
     for ax in axes[len(sampled):]:
         ax.set_axis_off()
     figure.suptitle(f"{len(table)} sampled settings, each of {table['cells'].max()} cells")
