@@ -221,9 +221,11 @@ def describe(plan: Plan) -> str:
     cfg, n_todo = plan.config, len(plan.todo)
     n_batches = grid.round_up(n_todo, plan.batch_size) // plan.batch_size
     axes = ", ".join(f"{name} x{len(values)}" for name, values in cfg.axes().items()) or "none"
-    cases = f"{len(cfg.case)} cases ({', '.join(c.name for c in cfg.case)}) x " if cfg.case else ""
-    if cfg.sample:
-        cases += f"{cfg.sample.count} sampled settings of {', '.join(cfg.sample.spans())} (seed {cfg.sample.seed}) x "
+    crossed = "".join(  # what the grid is crossed with: cases, sampled settings
+        [f"{len(cfg.case)} cases ({', '.join(c.name for c in cfg.case)}) x " if cfg.case else ""]
+        + [f"{cfg.sample.count} sampled settings of {', '.join(cfg.sample.spans())} (seed {cfg.sample.seed}) x "
+           if cfg.sample else ""]
+    )
     seconds = progress.estimate(progress.machine_key(cfg.plant, plan.backend), n_todo * plan.steps_per_cell)
     estimate = (
         f"~{_readable(seconds)} on this machine (from its earlier runs)"
@@ -235,7 +237,7 @@ def describe(plan: Plan) -> str:
     return "\n".join(
         [
             f"sweep {cfg.name}: plant {cfg.plant}, backend {plan.backend}, output {cfg.out_dir}",
-            f"cells: {len(plan.cells)} = {cases}grid {axes}; {len(plan.cells) - n_todo} already stored, {n_todo} to run",
+            f"cells: {len(plan.cells)} = {crossed}grid {axes}; {len(plan.cells) - n_todo} already stored, {n_todo} to run",
             f"batches: {n_batches} of {plan.batch_size} cells ({n_batches * plan.batch_size - n_todo} padding rows)",
             f"devices: {', '.join(devices.describe())}",
             f"steps: {plan.steps_per_cell} per cell ({cfg.settings.duration} s at {cfg.settings.sim_dt} s)",
