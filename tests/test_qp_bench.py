@@ -24,6 +24,20 @@ def test_main_prints_a_table_and_writes_json_lines(tmp_path, capsys):
     assert "jax-ipm" in capsys.readouterr().out
 
 
+def test_a_run_cut_short_keeps_the_records_it_measured(tmp_path, monkeypatch):
+    """Each record reaches the JSON file as soon as it is measured: a long GPU run stopped by a
+    timeout keeps the batches it finished."""
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(bench, "bench_clarabel", interrupted)
+    out = tmp_path / "qp.jsonl"
+    with pytest.raises(KeyboardInterrupt):
+        bench.main(["--batches", "2", "3", "--dtypes", "float64", "--repeats", "1", "--reference-count", "1",
+                    "--json", str(out)])
+    assert [json.loads(line)["batch"] for line in out.read_text().splitlines()] == [2, 3]
+
+
 def test_episode_problems_are_the_controllers_own_qps_with_its_options(monkeypatch):
     """--problems episode: the recorded QPs of cpu episodes, repeated in order to fill the batch,
     solved with episode.QP_OPTIONS (elastic, unscaled); pallas is refused (elastic mode runs

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 
 import jax
@@ -110,19 +111,19 @@ def bench_clarabel(count: int, seed: int = 0, problems="random", recorded: QP | 
                 converged_fraction=float(np.mean([s.converged for s in solutions])))
 
 
-def run_bench(batches=(1, 16, 256, 4096, 65536), dtypes=("float32", "float64"), repeats=5,
-              reference_count=200, seed=0, solver="ipm", problems="random", **options) -> list[dict]:
+def iter_bench(batches=(1, 16, 256, 4096, 65536), dtypes=("float32", "float64"), repeats=5,
+               reference_count=200, seed=0, solver="ipm", problems="random", **options):
     """JAX records of `solver` for every (dtype, batch), then one Clarabel record (skipped if
-    reference_count is 0). `options` go to the solver (for episode problems, over the
-    controller's)."""
+    reference_count is 0), each yielded as soon as it is measured. `options` go to the solver
+    (for episode problems, over the controller's)."""
     recorded = None
     if problems == "episode":
         recorded, options = episode_qps(), controller_options(solver) | options
-    records = [bench_jax(batch, dtype, repeats, seed, solver, problems, recorded, **options)
-               for dtype in dtypes for batch in batches]
+    for dtype in dtypes:
+        for batch in batches:
+            yield bench_jax(batch, dtype, repeats, seed, solver, problems, recorded, **options)
     if reference_count:
-        records.append(bench_clarabel(reference_count, seed, problems, recorded))
-    return records
+        yield bench_clarabel(reference_count, seed, problems, recorded)
 
 
 _COLUMNS = ("solver", "device", "dtype", "batch", "rate", "wall_s", "compile_s", "iterations", "converged_fraction")
@@ -172,12 +173,15 @@ def main(argv=None) -> list[dict]:
     given = ({"max_iter": args.max_iter} if args.solver == "ipm"
              else {"iterations": args.iterations, "block": args.block})
     options = {name: value for name, value in given.items() if value is not None}
-    records = run_bench(args.batches, args.dtypes, args.repeats, args.reference_count, args.seed, args.solver,
-                        args.problems, **options)
+    records = []
+    for record in iter_bench(args.batches, args.dtypes, args.repeats, args.reference_count, args.seed,
+                             args.solver, args.problems, **options):
+        records.append(record)  # written at once, so that a run cut short keeps what it measured
+        print(format_table([record]).splitlines()[1], file=sys.stderr, flush=True)
+        if args.json:
+            with open(args.json, "a") as out:
+                out.write(json.dumps(record) + "\n")
     print(format_table(records))
-    if args.json:
-        with open(args.json, "a") as out:
-            out.writelines(json.dumps(r) + "\n" for r in records)
     return records
 
 
