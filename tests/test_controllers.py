@@ -145,7 +145,8 @@ def test_polygon_margin_is_per_cell():
     """Each cell's polygon_margin shrinks its QP polygon on all four sides (m)."""
     c = cell.defaults(3)
     c["polygon_margin"][:] = [0.0, 0.01, 0.03]
-    g = cell.sliding_gains(c, BipedParams(), np.float64, np.ones(12))
+    with jax.enable_x64(True):
+        g = cell.sliding_gains(c, BipedParams(), np.float64, np.ones(12))
     x0, x1, y0, y1 = BipedParams().support_polygon()
     want = np.array([[x0 + m, x1 - m, y0 + m, y1 - m] for m in c["polygon_margin"]])
     np.testing.assert_allclose(np.asarray(g.limits.polygon), want, atol=1e-7)
@@ -158,7 +159,8 @@ def test_output_group_gains_and_support_load_are_per_cell():
     c = cell.defaults(2)
     c["body_kp"][:], c["swing_kp"][:], c["slack_weight_swing"][:] = [30.0, 100.0], [60.0, 10.0], [1.0, 50.0]
     c["support_load"][:] = [0.0, 0.8]
-    g = cell.sliding_gains(c, p, np.float64, np.ones(12))
+    with jax.enable_x64(True):
+        g = cell.sliding_gains(c, p, np.float64, np.ones(12))
     kp, kd, w = (np.asarray(a) for a in (g.kp, g.kd, g.weights.slack))
     np.testing.assert_allclose(kp[:, 3:6], [[30.0] * 3, [100.0] * 3])
     np.testing.assert_allclose(kp[:, 6:9], [[60.0] * 3, [10.0] * 3])
