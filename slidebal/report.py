@@ -8,7 +8,8 @@ config.resolved.json if present): PNG figures and a one-page report.html.
   (e.g. mass_error), one line per combination of the varied parameters with few values
   (controller, sliding on/off); the map and curves average over whatever else varies;
 - samples.png (a sweep with [sample]): per sampled parameter, each drawn setting's value against
-  how many of its cells succeeded, and a table of the settings that succeeded most often.
+  how many of its cells succeeded, coloured by the cases it succeeded in, and a table of the
+  settings that succeeded most often.
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ from slidebal.store import CELLS, RESOLVED
 MAP = ("dx", "dy")  # [m] the basin map's axes
 PANEL = "controller"
 SAMPLE = "sample"  # the column of a sampled setting's draw index (grid.expand)
+CASE = "case"  # the column of a config's [[case]] name
+SUCCEEDED = "succeeded in"  # sample_table's column: the cases in which a setting succeeded
 BEST = 10  # rows of the best-samples table
 RATIO = ("sliding", "static")  # basin area ratio reported as RATIO[0] / RATIO[1]
 FEW = 4  # a varied parameter with at most this many values splits curves into lines
@@ -76,9 +79,15 @@ def _sampled(cells: pd.DataFrame, resolved: dict) -> dict[str, bool]:
 
 
 def sample_table(cells: pd.DataFrame, sampled: list[str]) -> pd.DataFrame:
-    """One row per drawn setting: its sampled values and how many of its cells succeeded, most first."""
+    """One row per drawn setting: its sampled values, how many of its cells succeeded, and (a sweep
+    with cases) in which cases ("lateral+forward", "none"), most successes first."""
     grouped = cells.groupby(SAMPLE)
     table = grouped[sampled].first().assign(successes=grouped["success"].sum().astype(int), cells=grouped.size())
+    if CASE in cells:
+        order = list(dict.fromkeys(cells[CASE]))  # the config's case order
+        won = cells[cells["success"].astype(bool)].groupby(SAMPLE)[CASE].agg(set)
+        table[SUCCEEDED] = [("+".join(c for c in order if c in won[i]) if i in won.index else "none")
+                            for i in table.index]
     return table.sort_values("successes", ascending=False, kind="stable")
 
 
@@ -88,14 +97,20 @@ def _samples_figure(table: pd.DataFrame, sampled: dict[str, bool], units: dict) 
     figure = Figure(figsize=(4 * columns, 3 * rows), layout="constrained")
     axes = figure.subplots(rows, columns, squeeze=False).ravel()
     jitter = np.random.default_rng(0).uniform(-0.15, 0.15, len(table))  # keeps equal counts apart
+    groups = table.groupby(SUCCEEDED, sort=False) if SUCCEEDED in table else [(None, table)]
     for ax, (name, log) in zip(axes, sampled.items()):
-        ax.scatter(table[name], table["successes"] + jitter, s=10, alpha=0.6)
+        for label, group in groups:
+            rows = table.index.get_indexer(group.index)
+            ax.scatter(group[name], group["successes"] + jitter[rows], s=10, alpha=0.6,
+                       label=None if label is None else f"{label} ({len(group)})")
         ax.set(xlabel=_label(name, units), ylabel="successful cells", xscale="log" if log else "linear",
                ylim=(-0.5, table["cells"].max() + 0.5))
         ax.yaxis.set_major_locator(MaxNLocator(integer=True))
         ax.xaxis.set_minor_formatter(NullFormatter())  # log axes: decades only, no crowded minor labels
     for ax in axes[len(sampled):]:
         ax.set_axis_off()
+    if SUCCEEDED in table:
+        figure.legend(*axes[0].get_legend_handles_labels(), title="cases succeeded in", loc="outside right upper")
     figure.suptitle(f"{len(table)} sampled settings, each of {table['cells'].max()} cells")
     return figure
 
@@ -173,7 +188,7 @@ def _curve_figures(cells: pd.DataFrame, names: list[str], units: dict) -> dict[s
 
 def summary(cells: pd.DataFrame, has_map: bool) -> pd.DataFrame:
     """One row per panel (and case, if any): cells, success and fall rates, median settle time, worst margin."""
-    keys = [k for k in ("case", PANEL) if k in cells]
+    keys = [k for k in (CASE, PANEL) if k in cells]
     grouped = cells.groupby(keys, sort=False) if keys else cells.groupby(lambda _: "all cells")
     table = grouped.agg(
         **{
@@ -184,7 +199,7 @@ def summary(cells: pd.DataFrame, has_map: bool) -> pd.DataFrame:
             "min FRI margin": ("min_fri_margin", "min"),
         }
     )
-    if has_map and "case" not in cells:
+    if has_map and CASE not in cells:
         table["basin area [m^2]"] = pd.Series(basin_areas(cells))
     return table
 

@@ -83,3 +83,15 @@ def test_sampled_settings_get_a_figure_and_a_ranking(tmp_path):
     assert len(ranking) == 12 and ranking["cells"].eq(2).all()
     assert ranking["successes"].is_monotonic_decreasing
     assert ranking["successes"].to_dict() == cells.groupby("sample")["success"].sum().to_dict()
+
+
+def test_sampled_settings_say_in_which_cases_they_succeeded(tmp_path):
+    """With [[case]]s, each setting's row names the cases where it succeeded, in config order."""
+    cells = pd.DataFrame({
+        "sample": [0, 0, 1, 1, 2, 2], "case": ["lateral", "forward"] * 3, "com_kp": [10.0] * 2 + [20.0] * 2 + [30.0] * 2,
+        "success": [True, True, False, True, False, False],
+    })
+    ranking = report.sample_table(cells, ["com_kp"])
+    assert ranking[report.SUCCEEDED].to_dict() == {0: "lateral+forward", 1: "forward", 2: "none"}
+    figure = report._samples_figure(ranking, {"com_kp": False}, {})
+    assert sorted(t.get_text() for t in figure.legends[0].get_texts()) == ["forward (1)", "lateral+forward (1)", "none (1)"]
