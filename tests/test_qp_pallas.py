@@ -1,7 +1,7 @@
 """solve_qp_pallas: its kernel run by Pallas's interpreter on the CPU against solve_qp_fixed (the
 same iteration in XLA) and Clarabel, and its lowering to Triton (built here, compiled only on a
-GPU). The interpreted programs compile with XLA's fusion pass off: the kernel is some 15,000
-unrolled elementwise operations per iteration, which XLA:CPU's fusion duplicates into hundreds of
+GPU). The interpreted programs compile with XLA's fusion pass off: the kernel is some 9,000
+elementwise operations per iteration, which XLA:CPU's fusion duplicates into hundreds of
 large fusions (minutes and more than 20 GB to compile); without it they compile in about 30 s."""
 
 import jax

@@ -5,10 +5,15 @@ fusions per iteration that pass the (B,) intermediates (the unrolled Cholesky's 
 products) through GPU memory, so the iteration is bound by memory traffic. Here one pallas_call
 runs every iteration: the grid is 1-D over blocks of `block` members, one member per GPU thread.
 Each scalar entry of a member's data or iterate is a (block,) vector, loaded from fixed.py's
-batch-last arrays with static indices (G_ref[i, j, :]) and kept in registers (at worst spilled
-to local memory, which L1 caches); matrices and stacked rows are Python lists of such vectors,
-so every traced operation is elementwise on (block,) vectors, all that Triton lowers well (it
-has no slicing, concatenation or reduction along a short axis of a register tensor).
+batch-last arrays (P_ref[i, j, :]) and kept in registers (at worst spilled to local memory,
+which L1 caches); matrices and stacked rows are Python lists of such vectors, so every traced
+operation is elementwise on (block,) vectors, all that Triton lowers well (it has no slicing,
+concatenation or reduction along a short axis of a register tensor). The exception is G: its
+products (G x, G^T v, G^T W G) run in loops over its rows that load one row at a time (_Rows),
+which halves the kernel's code (about 9,300 traced operations per iteration at the controller's
+shape against 18,000 unrolled; 35,000 Triton operations against 45,000, most of the rest
+address arithmetic), for Triton's compile time, at the price of reading G from cache seven
+times per iteration. (The unrolled kernel did not compile and run within 80 s on an H100.)
 
 The iteration is fixed.py's, operation for operation in the same order (its unrolled Cholesky
 and substitutions are called as they are; the products, residuals, weights, directions, step
@@ -58,13 +63,66 @@ def _matvec(P, x):  # P (k, n) lists, x (n,) -> (k,)
     return [_dot(row, x) for row in P]
 
 
-def _stack_apply(G, x):  # C x (M,) = [G x; -x; x]
-    return _matvec(G, x) + [-a for a in x] + list(x)
+@dataclass(frozen=True)
+class _Rows:
+    """A block's G, read one row at a time inside loops over its m rows, so that the kernel's
+    code holds one row's arithmetic instead of m rows' (unrolled, the G products are most of an
+    iteration's operations: module docstring). Vectors with one entry per row pass into and out
+    of those loops through `scratch`, a (m, block) output used as working memory (each thread
+    reads back only its own column)."""
+
+    G: object  # ref (m, n, block)
+    scratch: object  # ref (m, block)
+
+    @property
+    def m(self) -> int:
+        return self.G.shape[0]
+
+    @property
+    def n(self) -> int:
+        return self.G.shape[1]
+
+    def row(self, i):  # row i (traced) as n vectors
+        return [self.G[i, j, :] for j in range(self.n)]
+
+    def put(self, vectors):  # the first m vectors into scratch
+        for i in range(self.m):
+            self.scratch[i, :] = vectors[i]
+
+    def loop(self, body, carry):  # body(i, row i, scratch row i, carry) -> carry, over the rows in order
+        return jax.lax.fori_loop(0, self.m, lambda i, c: body(i, self.row(i), self.scratch[i, :], c), carry)
+
+    def apply(self, x):  # G x, m vectors
+        def body(i, row, _, carry):
+            self.scratch[i, :] = _dot(row, x)
+            return carry
+
+        self.loop(body, 0)
+        return [self.scratch[i, :] for i in range(self.m)]
+
+    def transpose(self, v):  # G^T v_G, n vectors, from v's first m entries
+        self.put(v)
+        first = [v[0] * g for g in self.row(0)]
+        return jax.lax.fori_loop(1, self.m, lambda i, acc: [a + g * self.scratch[i, :] for a, g in
+                                                            zip(acc, self.row(i))], first)
+
+    def gram(self, H, W):  # H + G^T diag(W_G) G on H's lower triangle H[j][k], k <= j, a row at a time
+        self.put(W)
+
+        def body(i, row, w, H):
+            wg = [w * g for g in row]
+            return [[H[j][k] + wg[j] * row[k] for k in range(j + 1)] for j in range(self.n)]
+
+        return self.loop(body, H)
 
 
-def _stack_transpose(G, v):  # C^T v (n,) = G^T v_G - v_lb + v_ub
-    m, n = len(G), len(G[0])
-    return [_sum([G[i][j] * v[i] for i in range(m)]) - v[m + j] + v[m + n + j] for j in range(n)]
+def _stack_apply(G: _Rows, x):  # C x (M,) = [G x; -x; x]
+    return G.apply(x) + [-a for a in x] + list(x)
+
+
+def _stack_transpose(G: _Rows, v):  # C^T v (n,) = G^T v_G - v_lb + v_ub
+    m, n = G.m, G.n
+    return [a - v[m + j] + v[m + n + j] for j, a in enumerate(G.transpose(v))]
 
 
 def _on_G_rows(f, v, *rows):
@@ -85,16 +143,11 @@ def _weights(pr: ipm.Problem, it: ipm.Iterate, delta):
 
 def _factor(pr: ipm.Problem, W, delta):
     """fixed._factor: _cholesky of H = P + G^T W_G G + diag(W_lb + W_ub + delta), whose lower
-    triangle H[j][k], k <= j, sums the rows' products one at a time, in row order."""
-    m, n = len(pr.G), len(pr.q)
-    WG = [[W[i] * g for g in row] for i, row in enumerate(pr.G)]
+    triangle H[j][k], k <= j, sums the rows' products (W_i G_ij) G_ik one at a time, in row order."""
+    m, n = pr.G.m, len(pr.q)
     H = [[pr.P[j][k] + (W[m + j] + W[m + n + j] + delta) if k == j else pr.P[j][k] for k in range(j + 1)]
          for j in range(n)]
-    for j in range(n):
-        for k in range(j + 1):
-            for i in range(m):
-                H[j][k] = H[j][k] + WG[i][j] * pr.G[i][k]
-    return fixed._cholesky(H)
+    return fixed._cholesky(pr.G.gram(H, W))
 
 
 def _direction(pr: ipm.Problem, it: ipm.Iterate, res: ipm.Residuals, factor, W, e, r_c, r_ct) -> ipm.Iterate:
@@ -192,7 +245,7 @@ def _kernel(elastic, *refs):
     and present (M, block), pairs (block,) (ipm._pair_count), the start x (n, block), s and z
     (M, block), if `elastic` (static) the penalty (m, block) and the start t and w (m, block),
     then iterations (int32), tol, delta, each (1,). Outputs: the last iterate's x, s, z (and t,
-    w), the steps taken (block,) int32 and the last direction's x and z.
+    w), the steps taken (block,) int32, the last direction's x and z, and _Rows's scratch (m, block).
 
     The loop carries the iterate and the steps taken. The problem data are loaded in the loop
     body, where they are used, rather than held in registers across iterations; the direction,
@@ -203,7 +256,7 @@ def _kernel(elastic, *refs):
     penalty_ref, t_ref, w_ref = [refs.pop(0) for _ in range(3)] if elastic else (None, None, None)
     iterations_ref, tol_ref, delta_ref, x_out, s_out, z_out = [refs.pop(0) for _ in range(6)]
     t_out, w_out = [refs.pop(0) for _ in range(2)] if elastic else (None, None)
-    taken_out, dx_out, dz_out = refs
+    taken_out, dx_out, dz_out, scratch = refs
     tol, delta = tol_ref[0], delta_ref[0]
     norm_d, norm_q = _inf_norm(_load(d_ref)), _inf_norm(_load(q_ref))
     pairs = pairs_ref[:]
@@ -214,7 +267,7 @@ def _kernel(elastic, *refs):
 
     def iteration(_, carry):
         it, taken = carry
-        pr = ipm.Problem(P=_load(P_ref), q=_load(q_ref), G=_load(G_ref), d=_load(d_ref),
+        pr = ipm.Problem(P=_load(P_ref), q=_load(q_ref), G=_Rows(G_ref, scratch), d=_load(d_ref),
                          present=_load(present_ref), A=[], b=[], penalty=_load(penalty_ref) if elastic else None)
         new, move, direction = _step(pr, pairs, it, tol, delta, norm_d, norm_q)
         store(dx_out, direction.x)
@@ -262,7 +315,7 @@ class _PallasLoop:
         iterate_shapes = ((n, padded), (M, padded), (M, padded)) + ((m, padded),) * (2 if elastic else 0)
         out_shape = [jax.ShapeDtypeStruct(shape, dtype) for shape in iterate_shapes]
         out_shape += [jax.ShapeDtypeStruct((padded,), jnp.int32)]
-        out_shape += [jax.ShapeDtypeStruct(shape, dtype) for shape in ((n, padded), (M, padded))]
+        out_shape += [jax.ShapeDtypeStruct(shape, dtype) for shape in ((n, padded), (M, padded), (m, padded))]
         outputs = pl.pallas_call(
             partial(_kernel, elastic), grid=(padded // self.block,), out_shape=out_shape,
             in_specs=[_batch_block_spec(a.shape, self.block) for a in batched]
@@ -275,7 +328,7 @@ class _PallasLoop:
         outputs = [a[..., :B] for a in outputs]
         x, s, z = outputs[:3]
         t, w = outputs[3:5] if elastic else (None, None)
-        taken, dx, dz = outputs[-3:]
+        taken, dx, dz = outputs[-4:-1]  # the last is _Rows's scratch
         return ipm.Iterate(x, s, z, start.y, t, w), taken, dx, dz
 
 
