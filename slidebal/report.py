@@ -100,8 +100,8 @@ def _samples_figure(table: pd.DataFrame, sampled: dict[str, bool], units: dict) 
     groups = table.groupby(SUCCEEDED, sort=False) if SUCCEEDED in table else [(None, table)]
     for ax, (name, log) in zip(axes, sampled.items()):
         for label, group in groups:
-            rows = table.index.get_indexer(group.index)
-            ax.scatter(group[name], group["successes"] + jitter[rows], s=10, alpha=0.6,
+            members = table.index.get_indexer(group.index)
+            ax.scatter(group[name], group["successes"] + jitter[members], s=10, alpha=0.6,
                        label=None if label is None else f"{label} ({len(group)})")
         ax.set(xlabel=_label(name, units), ylabel="successful cells", xscale="log" if log else "linear",
                ylim=(-0.5, table["cells"].max() + 0.5))
