@@ -1,15 +1,18 @@
 """The cpu backend: MuJoCo C plant, controller quantities from the C API, Clarabel; float64.
 
 One episode at a time in a process; `rollout` spreads a batch over a process pool, one worker per
-core. The arithmetic around the QP (outputs, PD law, QP construction, sliding term, static
+core, kept for the next batches. The arithmetic around the QP (outputs, PD law, QP construction, sliding term, static
 controller, metrics) is the jax backend's own functions, jitted once per process on the CPU.
 """
 
 from __future__ import annotations
 
+import atexit
 import concurrent.futures
+import concurrent.futures.process
 import dataclasses
 import functools
+import multiprocessing
 import os
 
 import jax
@@ -100,6 +103,25 @@ def _worker(args):
     return episode_cpu(cell, settings, p)[0]
 
 
+_pools: dict[int, concurrent.futures.ProcessPoolExecutor] = {}  # workers -> the pool kept for later batches
+
+
+def _pool(workers: int) -> concurrent.futures.ProcessPoolExecutor:
+    """A pool of `workers` spawned processes, kept for the process's later batches: a fresh pool
+    per batch cost ~9 s on the 2-core machine (each worker imports jax and MuJoCo and jits the
+    controller again), a kept one's workers stay warm."""
+    if workers not in _pools:
+        _pools[workers] = concurrent.futures.ProcessPoolExecutor(
+            workers, mp_context=multiprocessing.get_context("spawn"))
+    return _pools[workers]
+
+
+@atexit.register
+def _close_pools():
+    for pool in _pools.values():
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
 def rollout(cells, settings: Settings, p: BipedParams = BipedParams(), workers: int | None = None):
     """cells: name -> (B,) arrays. Returns name -> (B,) metric arrays, episodes run in parallel."""
     B = len(next(iter(cells.values())))
@@ -108,9 +130,11 @@ def rollout(cells, settings: Settings, p: BipedParams = BipedParams(), workers: 
     if workers <= 1:
         results = [episode_cpu(r, settings, p)[0] for r in rows]
     else:
-        ctx = __import__("multiprocessing").get_context("spawn")
-        with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            results = list(pool.map(_worker, [(r, settings, p) for r in rows]))
+        try:
+            results = list(_pool(workers).map(_worker, [(r, settings, p) for r in rows]))
+        except concurrent.futures.process.BrokenProcessPool:
+            _pools.pop(workers).shutdown(wait=False)  # a worker died (killed for memory?): a new pool next time
+            raise
     return {k: np.array([r[k] for r in results]) for k in episode.METRICS}
 
 
