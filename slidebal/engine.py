@@ -221,11 +221,11 @@ def describe(plan: Plan) -> str:
     cfg, n_todo = plan.config, len(plan.todo)
     n_batches = grid.round_up(n_todo, plan.batch_size) // plan.batch_size
     axes = ", ".join(f"{name} x{len(values)}" for name, values in cfg.axes().items()) or "none"
-    crossed = "".join(  # what the grid is crossed with: cases, sampled settings
-        [f"{len(cfg.case)} cases ({', '.join(c.name for c in cfg.case)}) x " if cfg.case else ""]
-        + [f"{cfg.sample.count} sampled settings of {', '.join(cfg.sample.spans())} (seed {cfg.sample.seed}) x "
-           if cfg.sample else ""]
-    )
+    crossed = ""  # what the grid is crossed with: cases, sampled settings
+    if cfg.case:
+        crossed += f"{len(cfg.case)} cases ({', '.join(c.name for c in cfg.case)}) x "
+    if cfg.sample:
+        crossed += f"{cfg.sample.count} sampled settings of {', '.join(cfg.sample.spans())} (seed {cfg.sample.seed}) x "
     seconds = progress.estimate(progress.machine_key(cfg.plant, plan.backend), n_todo * plan.steps_per_cell)
     estimate = (
         f"~{_readable(seconds)} on this machine (from its earlier runs)"

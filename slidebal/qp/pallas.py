@@ -89,11 +89,11 @@ class _Rows:
         for i in range(self.m):
             self.scratch[i, :] = vectors[i]
 
-    def loop(self, body, carry):  # body(i, row i, scratch row i, carry) -> carry, over the rows in order
-        return jax.lax.fori_loop(0, self.m, lambda i, c: body(i, self.row(i), self.scratch[i, :], c), carry)
+    def loop(self, body, carry, start=0):  # body(i, row i, carry) -> carry, over rows start.. in order
+        return jax.lax.fori_loop(start, self.m, lambda i, c: body(i, self.row(i), c), carry)
 
     def apply(self, x):  # G x, m vectors
-        def body(i, row, _, carry):
+        def body(i, row, carry):
             self.scratch[i, :] = _dot(row, x)
             return carry
 
@@ -102,15 +102,18 @@ class _Rows:
 
     def transpose(self, v):  # G^T v_G, n vectors, from v's first m entries
         self.put(v)
-        first = [v[0] * g for g in self.row(0)]
-        return jax.lax.fori_loop(1, self.m, lambda i, acc: [a + g * self.scratch[i, :] for a, g in
-                                                            zip(acc, self.row(i))], first)
+        def body(i, row, acc):
+            v_i = self.scratch[i, :]
+            return [a + g * v_i for a, g in zip(acc, row)]
+
+        return self.loop(body, [v[0] * g for g in self.row(0)], start=1)
 
     def gram(self, H, W):  # H + G^T diag(W_G) G on H's lower triangle H[j][k], k <= j, a row at a time
         self.put(W)
 
-        def body(i, row, w, H):
-            wg = [w * g for g in row]
+        def body(i, row, H):
+            w_i = self.scratch[i, :]
+            wg = [w_i * g for g in row]
             return [[H[j][k] + wg[j] * row[k] for k in range(j + 1)] for j in range(self.n)]
 
         return self.loop(body, H)

@@ -1,8 +1,9 @@
 """The cpu backend: MuJoCo C plant, controller quantities from the C API, Clarabel; float64.
 
 One episode at a time in a process; `rollout` spreads a batch over a process pool, one worker per
-core, kept for the next batches. The arithmetic around the QP (outputs, PD law, QP construction, sliding term, static
-controller, metrics) is the jax backend's own functions, jitted once per process on the CPU.
+core, kept for the next batches. The arithmetic around the QP (outputs, PD law, QP construction,
+sliding term, static controller, metrics) is the jax backend's own functions, jitted once per
+process on the CPU.
 """
 
 from __future__ import annotations
