@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from slidebal.config import DECIMALS, SweepConfig
-from slidebal.simulator import Parameter
+from slidebal.simulator import Parameter, follow
 
 ID_LENGTH = 12  # hex digits of sha256: collisions are negligible below ~10^6 cells
 
@@ -50,9 +50,10 @@ def expand(config: SweepConfig, parameters: tuple[Parameter, ...]) -> pd.DataFra
     for case in config.case or [None]:
         for index, drawn in draws:
             fixed = base | (case.values() if case else {}) | drawn
+            given = set(case.values() if case else {}) | set(drawn) | set(axes)
             named = ({"case": case.name} if case else {}) | ({"sample": index} if config.sample else {})
             for combination in itertools.product(*axes.values()):
-                values = fixed | dict(zip(axes, combination))
+                values = follow(fixed | dict(zip(axes, combination)), given, parameters)
                 rows.append({"cell_id": cell_id(values), **named, **values})
     cells = pd.DataFrame(rows)
     for p in parameters:

@@ -53,9 +53,8 @@ class Case:
 
     def cell(self, controller: str) -> dict:
         """Parameter name -> scalar for one controller."""
-        values = {k: v[0].item() for k, v in cell.defaults(1).items()}
-        return values | self.overrides | {"dx": self.dx, "dy": self.dy,
-                                          "controller": cell.CONTROLLERS.index(controller)}
+        return cell.scalars(self.overrides) | {"dx": self.dx, "dy": self.dy,
+                                                "controller": cell.CONTROLLERS.index(controller)}
 
 
 def paper_case(name: str) -> tuple[float, float]:

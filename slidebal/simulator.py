@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Mapping, Protocol
+from typing import Iterable, Mapping, Protocol
 
 import numpy as np
 
@@ -28,7 +28,15 @@ class Parameter:
     low: float = -math.inf  # inclusive bounds of valid values
     high: float = math.inf
     choices: tuple[str, ...] = ()  # non-empty: a categorical parameter, passed as an int index
+    follows: str = ""  # another parameter's name: a cell that does not set this one takes that one's value
 
+
+
+def follow(values: Mapping, given: Iterable[str], parameters: tuple[Parameter, ...]) -> dict:
+    """`values` (a full cell) with each parameter that follows another and is not among `given` (the
+    names the user assigned: a grid axis, a case, a draw, --set) set to the other's value."""
+    given = set(given)
+    return dict(values) | {p.name: values[p.follows] for p in parameters if p.follows and p.name not in given}
 
 @dataclasses.dataclass(frozen=True)
 class Settings:

@@ -55,9 +55,6 @@ class Check(NamedTuple):
     detail: str
 
 
-def _cell(**values) -> dict:
-    """Parameter name -> scalar: the defaults with `values` replaced."""
-    return {k: v[0].item() for k, v in cell.defaults(1).items()} | values
 
 
 def _episode_states(cell_: dict, steps, settings: Settings):
@@ -78,7 +75,7 @@ def check_qp(dtype: str = "float64", steps=QP_STEPS) -> Check:
 
     settings = Settings()
     p = dataclasses.replace(BipedParams(), timestep=settings.sim_dt)
-    cell_ = _cell(**QP_CELL, controller=cell.CONTROLLERS.index("sliding"))
+    cell_ = cell.scalars(QP_CELL | dict(controller=cell.CONTROLLERS.index("sliding")))
     cm = model.controller_model(p)
     cd = mujoco.MjData(cm)
     objective_gaps, x_gaps = [], []
@@ -143,7 +140,7 @@ def check_episode(duration: float) -> Check:
     from slidebal.sim.rollout_jax import rollout
 
     settings = Settings(duration=duration, trace_every=5)
-    cell_ = _cell(**EPISODE_CELL)
+    cell_ = cell.scalars(EPISODE_CELL)
     cpu_metrics, cpu_trace = episode_cpu(cell_, settings, keep_trace=True)
     batch = {k: np.asarray([v], np.int32 if k in cell.CHOICES else np.float32) for k, v in cell_.items()}
     jax_metrics, jax_trace = jax.device_get(rollout(batch, settings, keep_trace=True))

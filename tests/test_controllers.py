@@ -107,8 +107,7 @@ def test_jax_solver_matches_clarabel_on_controller_qps(steps):
 def episode_qps():
     """The condensed QPs of two cpu episodes (lateral, 0.1 s; combined until its fall at 0.086 s),
     as the controller built them, stacked: QP of (B, ...) float64 arrays."""
-    cells = [{k: v[0].item() for k, v in cell.defaults(1).items()} | dict(dx=dx, dy=dy)
-             for dx, dy in [(0.0, 0.07), (0.2, 0.06)]]
+    cells = [cell.scalars(dict(dx=dx, dy=dy)) for dx, dy in [(0.0, 0.07), (0.2, 0.06)]]
     return rollout_cpu.recorded_qps(cells, Settings(duration=0.1))
 
 
@@ -171,6 +170,22 @@ def test_output_group_gains_and_support_load_are_per_cell():
     np.testing.assert_allclose(w[:, :6], w[[1, 0], :6])
     np.testing.assert_allclose(np.asarray(g.limits.fz_min), [0.0, 0.8 * p.mass * cell.GRAVITY])
 
+
+
+def test_per_axis_gains_land_on_their_rows_and_follow_their_group_unless_set():
+    """com_kp_y / com_kd_y are the COM y row's gains and slack_weight_roll, _pitch, _yaw the body
+    rows' weights; a cell that does not set them takes com_kp, com_kd and slack_weight_body."""
+    led = cell.scalars(dict(com_kp=20.0, com_kd=9.0, slack_weight_body=100.0))
+    assert (led["com_kp_y"], led["com_kd_y"]) == (20.0, 9.0)
+    assert [led[f"slack_weight_{axis}"] for axis in ("roll", "pitch", "yaw")] == [100.0] * 3
+    split = cell.scalars(dict(com_kp=20.0, com_kp_y=60.0, slack_weight_body=100.0, slack_weight_roll=3.0))
+    c = {k: np.asarray([led[k], split[k]]) for k in led}
+    with jax.enable_x64(True):
+        g = cell.sliding_gains(c, BipedParams(), np.float64, np.ones(12))
+    kp, kd, w = (np.asarray(a) for a in (g.kp, g.kd, g.weights.slack))
+    np.testing.assert_allclose(kp[:, :2], [[20.0, 20.0], [20.0, 60.0]])
+    np.testing.assert_allclose(kd[:, :2], [[9.0, 9.0], [13.0, 13.0]])  # the second cell left com_kd at 13
+    np.testing.assert_allclose(w[:, 3:6], [[100.0] * 3, [3.0, 100.0, 100.0]])
 
 def test_static_controller_ankle_clip_matches_the_static_cop():
     """The clip bounds put the static CoP, (-tau_pitch, tau_roll) / (M g), on the polygon edges."""

@@ -26,6 +26,22 @@ def test_cases_cross_the_grid_and_are_named():
     assert list(cells["dx"]) == [0.0, 0.0, 0.25, 0.25]
 
 
+
+def test_a_following_parameter_takes_its_leaders_value_unless_set():
+    from slidebal.simulator import Parameter
+    follower = Parameter("static_com_kd_ratio_y", 0.3, "s", "follows the ratio", 0.0, 10.0, follows="static_com_kd_ratio")
+    parameters = fake.PARAMETERS + (follower,)
+    expand = lambda table: grid.expand(config.load(table), parameters)  # noqa: E731
+    led = expand({"grid": {"static_com_kd_ratio": [0.1, 0.5]}})
+    assert list(led["static_com_kd_ratio_y"]) == [0.1, 0.5]  # from a grid axis
+    cased = expand({"case": [{"name": "a", "static_com_kd_ratio": 0.7}], "grid": {"dx": [0.0]}})
+    assert list(cased["static_com_kd_ratio_y"]) == [0.7]  # from a case
+    drawn = expand({"sample": {"count": 4, "static_com_kd_ratio": {"low": 0.1, "high": 0.9}}})
+    assert (drawn["static_com_kd_ratio_y"] == drawn["static_com_kd_ratio"]).all()  # from a draw
+    both = expand({"grid": {"static_com_kd_ratio": [0.1, 0.5], "static_com_kd_ratio_y": [2.0]}})
+    assert list(both["static_com_kd_ratio_y"]) == [2.0, 2.0] and list(both["static_com_kd_ratio"]) == [0.1, 0.5]
+    assert (expand({"grid": {"dx": [0.0]}})["static_com_kd_ratio_y"] == 0.3).all()  # neither set: the default
+
 SAMPLE = {"count": 16, "seed": 5, "mass_error": {"low": 0.5, "high": 2.0, "log": True}, "dy": {"low": -0.1, "high": 0.1}}
 
 

@@ -25,7 +25,7 @@ def test_foot_slip_and_yaw_equal_the_free_joints_excursion():
     """The lateral case's first 0.3 s on the cpu backend, sampled every plant step: the largest
     travel of the free joint from its initial position and the largest change of its quaternion's
     heading are the metrics, and the foot does move (soft contact), so the check has content."""
-    c = {k: v[0].item() for k, v in cell.defaults(1).items()} | dict(dx=0.0, dy=0.07)
+    c = cell.scalars(dict(dx=0.0, dy=0.07))
     settings = Settings(duration=0.3, trace_every=1)
     p = dataclasses.replace(BipedParams(), timestep=settings.sim_dt)
     metrics, trace = rollout_cpu.episode_cpu(c, settings, p, keep_trace=True)
@@ -45,7 +45,7 @@ def test_model_ground_force_is_the_least_the_trace_holds(controller):
     combined case (cpu, 0.06 s, every step traced); for the sliding controller (0) it is the QP's
     floor F_z >= support_load * weight or above; the static one (1) falls at 0.044 s, and from the
     fall on the metric no longer follows the trace."""
-    c = {k: v[0].item() for k, v in cell.defaults(1).items()} | dict(dx=0.2, dy=0.06, controller=controller)
+    c = cell.scalars(dict(dx=0.2, dy=0.06, controller=controller))
     settings = Settings(duration=0.06, trace_every=1)
     p = dataclasses.replace(BipedParams(), timestep=settings.sim_dt)
     metrics, trace = rollout_cpu.episode_cpu(c, settings, p, keep_trace=True)

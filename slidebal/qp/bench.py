@@ -54,8 +54,7 @@ def episode_qps() -> QP:
     from slidebal.sim import cell, rollout_cpu
     from slidebal.simulator import Settings
 
-    defaults = {k: v[0].item() for k, v in cell.defaults(1).items()}
-    cells = [defaults | dict(dx=dx, dy=dy) for dx, dy in EPISODE_CASES]
+    cells = [cell.scalars(dict(dx=dx, dy=dy)) for dx, dy in EPISODE_CASES]
     return rollout_cpu.recorded_qps(cells, Settings(duration=EPISODE_SECONDS))
 
 

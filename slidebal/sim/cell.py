@@ -17,7 +17,7 @@ from slidebal.controllers.sliding import SlidingGains
 from slidebal.controllers.static_jacobian import StaticGains
 from slidebal.dynamics import GRAVITY
 from slidebal.params import BipedParams
-from slidebal.simulator import Parameter
+from slidebal.simulator import Parameter, follow
 
 CONTROLLERS = ("sliding", "static")
 LEANS = ("rigid", "upright")  # how the initial posture is displaced (posture.displaced)
@@ -34,15 +34,20 @@ PARAMETERS = (
     Parameter("sliding_lambda", 5.0, "1/s", "sliding surface slope lambda of eq. 20", 0.0, 1e3),
     Parameter("sliding_damping", 0.5, "1/s", "damping of the tracking error rate (eq. 18), times each joint's inertia", 0.0, 500.0),
     Parameter("sliding_phi", 0.5, "rad/s", "boundary layer of sat(s/phi); 0 -> sgn", 0.0, 100.0),
-    Parameter("com_kp", 40.0, "1/s^2", "sliding controller COM x/y stiffness", 0.0, 1e4),
-    Parameter("com_kd", 13.0, "1/s", "sliding controller COM x/y damping", 0.0, 1e3),
+    Parameter("com_kp", 40.0, "1/s^2", "sliding controller COM x (and y, unless com_kp_y is set) stiffness", 0.0, 1e4),
+    Parameter("com_kp_y", 40.0, "1/s^2", "sliding controller COM y stiffness; unset: com_kp", 0.0, 1e4, follows="com_kp"),
+    Parameter("com_kd", 13.0, "1/s", "sliding controller COM x (and y, unless com_kd_y is set) damping", 0.0, 1e3),
+    Parameter("com_kd_y", 13.0, "1/s", "sliding controller COM y damping; unset: com_kd", 0.0, 1e3, follows="com_kd"),
     Parameter("body_kp", 30.0, "1/s^2", "sliding controller body roll/pitch/yaw stiffness (critically damped)", 0.0, 1e4),
     Parameter("swing_kp", 60.0, "1/s^2", "sliding controller swing-foot position stiffness (critically damped)", 0.0, 1e4),
     Parameter("static_com_kp", 1000.0, "N/m", "static controller COM x/y stiffness", 0.0, 1e5),
     Parameter("static_com_kd_ratio", 0.3, "s", "static controller COM damping / stiffness", 0.0, 10.0),
     Parameter("slack_weight_com", 1e4, "", "QP cost of the COM x/y acceleration slacks", 0.0, 1e8),
     Parameter("slack_weight_height", 100.0, "", "QP cost of the body height acceleration slack", 0.0, 1e8),
-    Parameter("slack_weight_body", 10.0, "", "QP cost of the body roll/pitch/yaw acceleration slacks", 0.0, 1e8),
+    Parameter("slack_weight_body", 10.0, "", "QP cost of the body roll/pitch/yaw acceleration slacks (each unless set below)", 0.0, 1e8),
+    Parameter("slack_weight_roll", 10.0, "", "QP cost of the body roll acceleration slack; unset: slack_weight_body", 0.0, 1e8, follows="slack_weight_body"),
+    Parameter("slack_weight_pitch", 10.0, "", "QP cost of the body pitch acceleration slack; unset: slack_weight_body", 0.0, 1e8, follows="slack_weight_body"),
+    Parameter("slack_weight_yaw", 10.0, "", "QP cost of the body yaw acceleration slack; unset: slack_weight_body", 0.0, 1e8, follows="slack_weight_body"),
     Parameter("slack_weight_swing", 1.0, "", "QP cost of the six swing-foot pose acceleration slacks", 0.0, 1e8),
     Parameter("torque_weight", 1e-4, "", "QP cost of joint torques", 0.0, 1e3),
     Parameter("polygon_margin", 0.01, "m", "the sliding controller's QP keeps the FRI this far inside the foot", 0.0, 0.04),
@@ -68,19 +73,26 @@ def defaults(batch: int) -> dict[str, np.ndarray]:
     return {p.name: np.full(batch, p.default, np.float32 if not p.choices else np.int32) for p in PARAMETERS}
 
 
-def _rows(com, other):
-    """(B, 12) per-output values in output order: COM x, y from com (B,), the other ten outputs
-    (body z; body roll, pitch, yaw; swing foot x, y, z; swing roll, pitch, yaw) from other (..., 10)."""
-    com = jnp.asarray(com)
-    other = jnp.broadcast_to(jnp.asarray(other, com.dtype), com.shape + (10,))
-    return jnp.concatenate([jnp.stack([com, com], -1), other], -1)
+def scalars(overrides: Mapping = {}) -> dict:
+    """One cell, parameter name -> scalar: the defaults with `overrides`; a parameter that follows
+    another (com_kp_y follows com_kp, ...) and is not overridden takes that one's value."""
+    values = {k: v[0].item() for k, v in defaults(1).items()} | dict(overrides)
+    return follow(values, overrides, PARAMETERS)
+
+
+def _rows(com_x, com_y, other):
+    """(B, 12) per-output values in output order: COM x, y from com_x, com_y (B,), the other ten
+    outputs (body z; body roll, pitch, yaw; swing foot x, y, z; swing roll, pitch, yaw) from other (..., 10)."""
+    com = jnp.stack(jnp.broadcast_arrays(jnp.asarray(com_x), jnp.asarray(com_y)), -1)  # (B, 2)
+    other = jnp.broadcast_to(jnp.asarray(other, com.dtype), com.shape[:-1] + (10,))
+    return jnp.concatenate([com, other], -1)
 
 
 def _others(height, body, swing, swing_angle):
-    """(..., 10) the other ten outputs' values from per-group (B,) arrays or scalars."""
-    counts = (1, 3, 3, 3)
-    groups = jnp.broadcast_arrays(*[jnp.asarray(v) for v in (height, body, swing, swing_angle)])
-    return jnp.concatenate([jnp.repeat(g[..., None], k, -1) for g, k in zip(groups, counts)], -1)
+    """(..., 10) the other ten outputs' values from (B,) arrays or scalars: one for the body height,
+    body = (roll, pitch, yaw), one for the swing foot's position and one for its orientation."""
+    values = (height, *body, swing, swing, swing, swing_angle, swing_angle, swing_angle)
+    return jnp.stack(jnp.broadcast_arrays(*[jnp.asarray(v) for v in values]), -1)
 
 
 def sliding_gains(cells: Mapping, p: BipedParams, dtype, joint_inertia) -> SlidingGains:
@@ -97,10 +109,12 @@ def sliding_gains(cells: Mapping, p: BipedParams, dtype, joint_inertia) -> Slidi
         polygon=polygon, horizon=full(JOINT_HORIZON), fz_min=c["support_load"] * p.mass * GRAVITY, friction=c["foot_friction"],
         grip_radius=full(GRIP_RADIUS),
     )
-    slack = _rows(c["slack_weight_com"], _others(c["slack_weight_height"], c["slack_weight_body"],
-                                                 c["slack_weight_swing"], c["slack_weight_swing"]))
-    other_kp = _others(HEIGHT_KP, c["body_kp"], c["swing_kp"], SWING_ANGLE_KP)  # (B, 10) [1/s^2]
-    kp, kd = _rows(c["com_kp"], other_kp), _rows(c["com_kd"], 2.0 * jnp.sqrt(other_kp))
+    body_weights = (c["slack_weight_roll"], c["slack_weight_pitch"], c["slack_weight_yaw"])
+    slack = _rows(c["slack_weight_com"], c["slack_weight_com"],
+                  _others(c["slack_weight_height"], body_weights, c["slack_weight_swing"], c["slack_weight_swing"]))
+    other_kp = _others(HEIGHT_KP, (c["body_kp"],) * 3, c["swing_kp"], SWING_ANGLE_KP)  # (B, 10) [1/s^2]
+    kp = _rows(c["com_kp"], c["com_kp_y"], other_kp)
+    kd = _rows(c["com_kd"], c["com_kd_y"], 2.0 * jnp.sqrt(other_kp))
     weights = Weights(slack=slack,
                       torque=jnp.broadcast_to(c["torque_weight"][..., None], B + (n,)),
                       regularization=full(1e-6))
@@ -116,4 +130,4 @@ def sliding_gains(cells: Mapping, p: BipedParams, dtype, joint_inertia) -> Slidi
 def static_gains(cells: Mapping, dtype) -> StaticGains:
     kp = jnp.asarray(cells["static_com_kp"], dtype)
     kd = kp * jnp.asarray(cells["static_com_kd_ratio"], dtype)
-    return StaticGains(kp=_rows(kp, STATIC_OTHER_KP), kd=_rows(kd, STATIC_OTHER_KD))
+    return StaticGains(kp=_rows(kp, kp, STATIC_OTHER_KP), kd=_rows(kd, kd, STATIC_OTHER_KD))
