@@ -66,10 +66,13 @@ def read(folder: pathlib.Path) -> tuple[pd.DataFrame, dict]:
 
 
 def varied(cells: pd.DataFrame, resolved: dict) -> list[str]:
-    """The parameter columns with more than one value, in table order."""
-    parameters = {p["name"] for p in resolved.get("parameters", [])}
+    """The parameter columns with more than one value, in table order, but a parameter that only
+    followed another (Parameter.follows: equal to it in every cell)."""
+    parameters = {p["name"]: p.get("follows", "") for p in resolved.get("parameters", [])}
     candidates = [c for c in cells.columns if c in parameters] if parameters else list(cells.columns)
-    return [c for c in candidates if cells[c].nunique() > 1 and c not in ("cell_id", "backend", SAMPLE)]
+    followed = lambda c: parameters.get(c) in cells and (cells[c] == cells[parameters[c]]).all()  # noqa: E731
+    return [c for c in candidates
+            if cells[c].nunique() > 1 and c not in ("cell_id", "backend", SAMPLE) and not followed(c)]
 
 
 def _sampled(cells: pd.DataFrame, resolved: dict) -> dict[str, bool]:

@@ -95,3 +95,11 @@ def test_sampled_settings_say_in_which_cases_they_succeeded(tmp_path):
     assert ranking[report.SUCCEEDED].to_dict() == {0: "lateral+forward", 1: "forward", 2: "none"}
     figure = report._samples_figure(ranking, {"com_kp": False}, {})
     assert sorted(t.get_text() for t in figure.legends[0].get_texts()) == ["forward (1)", "lateral+forward (1)", "none (1)"]
+
+
+def test_a_parameter_that_only_followed_another_is_not_varied():
+    cells = pd.DataFrame({"cell_id": list("abcd"), "com_kp": [10.0, 20.0, 10.0, 20.0],
+                          "com_kp_y": [10.0, 20.0, 40.0, 40.0], "success": [True] * 4})
+    resolved = {"parameters": [{"name": "com_kp"}, {"name": "com_kp_y", "follows": "com_kp"}]}
+    assert report.varied(cells.iloc[:2], resolved) == ["com_kp"]  # com_kp_y equal to com_kp: it followed
+    assert report.varied(cells, resolved) == ["com_kp", "com_kp_y"]  # set on its own in two cells
