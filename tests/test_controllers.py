@@ -173,12 +173,15 @@ def test_output_group_gains_and_support_load_are_per_cell():
 
 
 def test_per_axis_gains_land_on_their_rows_and_follow_their_group_unless_set():
-    """com_kp_y / com_kd_y are the COM y row's gains and slack_weight_roll, _pitch, _yaw the body
-    rows' weights; a cell that does not set them takes com_kp, com_kd and slack_weight_body."""
-    led = cell.scalars(dict(com_kp=20.0, com_kd=9.0, slack_weight_body=100.0))
+    """com_kp_y / com_kd_y are the COM y row's gains, slack_weight_roll, _pitch, _yaw the body rows'
+    weights and body_kp_roll, _pitch, _yaw their stiffnesses; a cell that does not set them takes
+    com_kp, com_kd, slack_weight_body and body_kp."""
+    led = cell.scalars(dict(com_kp=20.0, com_kd=9.0, slack_weight_body=100.0, body_kp=50.0))
     assert (led["com_kp_y"], led["com_kd_y"]) == (20.0, 9.0)
     assert [led[f"slack_weight_{axis}"] for axis in ("roll", "pitch", "yaw")] == [100.0] * 3
-    split = cell.scalars(dict(com_kp=20.0, com_kp_y=60.0, slack_weight_body=100.0, slack_weight_roll=3.0))
+    assert [led[f"body_kp_{axis}"] for axis in ("roll", "pitch", "yaw")] == [50.0] * 3
+    split = cell.scalars(dict(com_kp=20.0, com_kp_y=60.0, slack_weight_body=100.0, slack_weight_roll=3.0,
+                              body_kp_pitch=16.0))
     c = {k: np.asarray([led[k], split[k]]) for k in led}
     with jax.enable_x64(True):
         g = cell.sliding_gains(c, BipedParams(), np.float64, np.ones(12))
@@ -186,6 +189,8 @@ def test_per_axis_gains_land_on_their_rows_and_follow_their_group_unless_set():
     np.testing.assert_allclose(kp[:, :2], [[20.0, 20.0], [20.0, 60.0]])
     np.testing.assert_allclose(kd[:, :2], [[9.0, 9.0], [13.0, 13.0]])  # the second cell left com_kd at 13
     np.testing.assert_allclose(w[:, 3:6], [[100.0] * 3, [3.0, 100.0, 100.0]])
+    np.testing.assert_allclose(kp[:, 3:6], [[50.0] * 3, [30.0, 16.0, 30.0]])
+    np.testing.assert_allclose(kd[:, 3:6], 2.0 * np.sqrt(kp[:, 3:6]))  # critically damped per axis
 
 def test_static_controller_ankle_clip_matches_the_static_cop():
     """The clip bounds put the static CoP, (-tau_pitch, tau_roll) / (M g), on the polygon edges."""

@@ -38,7 +38,10 @@ PARAMETERS = (
     Parameter("com_kp_y", 40.0, "1/s^2", "sliding controller COM y stiffness; unset: com_kp", 0.0, 1e4, follows="com_kp"),
     Parameter("com_kd", 13.0, "1/s", "sliding controller COM x (and y, unless com_kd_y is set) damping", 0.0, 1e3),
     Parameter("com_kd_y", 13.0, "1/s", "sliding controller COM y damping; unset: com_kd", 0.0, 1e3, follows="com_kd"),
-    Parameter("body_kp", 30.0, "1/s^2", "sliding controller body roll/pitch/yaw stiffness (critically damped)", 0.0, 1e4),
+    Parameter("body_kp", 30.0, "1/s^2", "sliding controller body roll/pitch/yaw stiffness, each unless set below (critically damped)", 0.0, 1e4),
+    Parameter("body_kp_roll", 30.0, "1/s^2", "sliding controller body roll stiffness; unset: body_kp", 0.0, 1e4, follows="body_kp"),
+    Parameter("body_kp_pitch", 30.0, "1/s^2", "sliding controller body pitch stiffness; unset: body_kp", 0.0, 1e4, follows="body_kp"),
+    Parameter("body_kp_yaw", 30.0, "1/s^2", "sliding controller body yaw stiffness; unset: body_kp", 0.0, 1e4, follows="body_kp"),
     Parameter("swing_kp", 60.0, "1/s^2", "sliding controller swing-foot position stiffness (critically damped)", 0.0, 1e4),
     Parameter("static_com_kp", 1000.0, "N/m", "static controller COM x/y stiffness", 0.0, 1e5),
     Parameter("static_com_kd_ratio", 0.3, "s", "static controller COM damping / stiffness", 0.0, 10.0),
@@ -112,7 +115,8 @@ def sliding_gains(cells: Mapping, p: BipedParams, dtype, joint_inertia) -> Slidi
     body_weights = (c["slack_weight_roll"], c["slack_weight_pitch"], c["slack_weight_yaw"])
     slack = _rows(c["slack_weight_com"], c["slack_weight_com"],
                   _others(c["slack_weight_height"], body_weights, c["slack_weight_swing"], c["slack_weight_swing"]))
-    other_kp = _others(HEIGHT_KP, (c["body_kp"],) * 3, c["swing_kp"], SWING_ANGLE_KP)  # (B, 10) [1/s^2]
+    body_kp = (c["body_kp_roll"], c["body_kp_pitch"], c["body_kp_yaw"])
+    other_kp = _others(HEIGHT_KP, body_kp, c["swing_kp"], SWING_ANGLE_KP)  # (B, 10) [1/s^2]
     kp = _rows(c["com_kp"], c["com_kp_y"], other_kp)
     kd = _rows(c["com_kd"], c["com_kd_y"], 2.0 * jnp.sqrt(other_kp))
     weights = Weights(slack=slack,
