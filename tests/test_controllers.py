@@ -155,9 +155,9 @@ def test_output_group_gains_and_support_load_are_per_cell():
     """body_kp, swing_kp, slack_weight_swing land on their outputs' rows (critically damped), the
     other rows keep their values; support_load is the QP's least F_z as a fraction of body weight."""
     p = BipedParams()
-    c = cell.defaults(2)
-    c["body_kp"][:], c["swing_kp"][:], c["slack_weight_swing"][:] = [30.0, 100.0], [60.0, 10.0], [1.0, 50.0]
-    c["support_load"][:] = [0.0, 0.8]
+    first, second = (cell.scalars(dict(body_kp=body, swing_kp=swing, slack_weight_swing=weight, support_load=load))
+                     for body, swing, weight, load in [(30.0, 60.0, 1.0, 0.0), (100.0, 10.0, 50.0, 0.8)])
+    c = {k: np.asarray([first[k], second[k]]) for k in first}
     with jax.enable_x64(True):
         g = cell.sliding_gains(c, p, np.float64, np.ones(12))
     kp, kd, w = (np.asarray(a) for a in (g.kp, g.kd, g.weights.slack))
