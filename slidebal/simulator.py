@@ -31,12 +31,12 @@ class Parameter:
     follows: str = ""  # another parameter's name: a cell that does not set this one takes that one's value
 
 
-
 def follow(values: Mapping, given: Iterable[str], parameters: tuple[Parameter, ...]) -> dict:
     """`values` (a full cell) with each parameter that follows another and is not among `given` (the
     names the user assigned: a grid axis, a case, a draw, --set) set to the other's value."""
     given = set(given)
     return dict(values) | {p.name: values[p.follows] for p in parameters if p.follows and p.name not in given}
+
 
 @dataclasses.dataclass(frozen=True)
 class Settings:

@@ -55,8 +55,6 @@ class Check(NamedTuple):
     detail: str
 
 
-
-
 def _episode_states(cell_: dict, steps, settings: Settings):
     """(q, qdot) (n,) of the controller after each number of plant steps of a cpu episode (qdot by differences)."""
     from slidebal.sim.rollout_cpu import episode_cpu
