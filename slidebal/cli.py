@@ -122,11 +122,8 @@ def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="slidebal", description="Batched single-leg humanoid balance sweeps.")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    def add_set(p):
-        p.add_argument(
-            "--set", action="append", default=[], metavar="KEY=VALUE",
-            help="override a config key (dotted; VALUE is a TOML literal), e.g. --set settings.duration=2.0",
-        )
+    def add_set(p, help="override a config key (dotted; VALUE is a TOML literal), e.g. --set settings.duration=2.0"):
+        p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=help)
 
     sweep = commands.add_parser("sweep", help="run or resume a sweep config", description="Run (or resume) a sweep.")
     sweep.add_argument("config", help="a sweep config, e.g. sweeps/quick.toml")
@@ -165,7 +162,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--backend", choices=BACKENDS, default="auto", help="simulator backend (default auto)")
     run.add_argument("--duration", type=float, metavar="S", help="episode length [s]")
     run.add_argument("--out", help="output folder")
-    add_set(run)
+    add_set(run, help="set a cell parameter (VALUE is a TOML literal), e.g. --set com_kp=20 --set com_setpoint=world")
     run.set_defaults(handler=lambda args: _delegate("slidebal.runcase", args))
 
     validate = commands.add_parser("validate", help="check the jax backend against the cpu reference", description="Validate the backends against each other.")

@@ -131,28 +131,52 @@ def _quat_to_mat(q):
 
 
 
+def _shank(qpos):
+    """(rotation (3, 3), Rx(roll) (3, 3)) of the stance shank in the world: R_foot Rx(roll) Ry(pitch),
+    with roll, pitch the stance ankle's joint angles."""
+    roll, pitch = qpos[N_FREE_Q], qpos[N_FREE_Q + 1]
+    rx = jnp.array([[1.0, 0.0, 0.0], [0.0, jnp.cos(roll), -jnp.sin(roll)], [0.0, jnp.sin(roll), jnp.cos(roll)]])
+    ry = jnp.array([[jnp.cos(pitch), 0.0, jnp.sin(pitch)], [0.0, 1.0, 0.0], [-jnp.sin(pitch), 0.0, jnp.cos(pitch)]])
+    return _quat_to_mat(qpos[3:7]) @ rx @ ry, rx
+
+
+def _yaw_roll_pitch(r):
+    """(yaw, roll, pitch) [rad] of a rotation r = Rz(yaw) Rx(roll) Ry(pitch)."""
+    return (jnp.arctan2(-r[0, 1], r[1, 1]), jnp.arctan2(r[2, 1], jnp.hypot(r[2, 0], r[2, 2])),
+            jnp.arctan2(-r[2, 0], r[2, 2]))
+
+
+def stance_pose(qpos):
+    """(ankle xy (2,) [m], heading (cos yaw, sin yaw) (2,)) of the plant's stance leg: the ankle's
+    horizontal position and the stance shank's yaw, the turn `controller_joints` takes out."""
+    qpos = jnp.asarray(qpos)
+    yaw, _, _ = _yaw_roll_pitch(_shank(qpos)[0])
+    return qpos[:2], jnp.stack([jnp.cos(yaw), jnp.sin(yaw)])
+
+
 def controller_joints(qpos, qvel):
     """(q (12,), qdot (12,)) as the controller's welded-foot model should see them.
 
-    The controller assumes the stance foot flat on the floor. MuJoCo's soft contacts let the light
-    foot rock by fractions of a millimetre at high frequency; read through the ankle joints that
-    motion would look like fast ankle motion and the loop would feed it back. So the stance ankle
-    angles are replaced by the world orientation of the shank, R_foot Rx(roll) Ry(pitch) =
-    Rx(roll') Ry(pitch') (the foot's small yaw is dropped), and their rates by the shank's world
-    angular velocity in the ankle axes. With the foot exactly flat, this is the identity.
+    The controller assumes the stance foot flat on the floor, facing +x. MuJoCo's soft contacts let
+    the light foot rock by fractions of a millimetre at high frequency; read through the ankle
+    joints that motion would look like fast ankle motion and the loop would feed it back. So the
+    stance ankle angles are replaced by the shank's world orientation written as
+    R_foot Rx(roll) Ry(pitch) = Rz(yaw') Rx(roll') Ry(pitch'), less its yaw': (roll', pitch'), and
+    their rates by the shank's angular velocity in the same axes. Every link above the ankle then
+    sits in the model as in the plant turned by -yaw' about the ankle, exactly (`stance_pose` gives
+    the turn). With the foot flat and facing +x, this is the identity. (Until 2026-12-17 yaw' was
+    dropped from a roll-pitch reading of the world orientation: on a turned foot the leaned
+    shank's roll leaked into pitch, 0.029 rad at a 6.3 deg turn, 26 mm at the COM.)
     """
     qpos, qvel = jnp.asarray(qpos), jnp.asarray(qvel)
     q, qdot = qpos[N_FREE_Q:], qvel[N_FREE_V:]
+    shank, rx = _shank(qpos)
+    yaw, roll_w, pitch_w = _yaw_roll_pitch(shank)
+    # Shank angular velocity, world: foot's (its free joint's rate is in the foot's frame) + ankle
+    # roll about the foot's x + ankle pitch about the rolled y; = yaw' z + roll' Rz x + pitch' Rz Rx y.
     foot = _quat_to_mat(qpos[3:7])
-    roll, pitch = q[0], q[1]
-    rx = jnp.array([[1.0, 0.0, 0.0], [0.0, jnp.cos(roll), -jnp.sin(roll)], [0.0, jnp.sin(roll), jnp.cos(roll)]])
-    ry = jnp.array([[jnp.cos(pitch), 0.0, jnp.sin(pitch)], [0.0, 1.0, 0.0], [-jnp.sin(pitch), 0.0, jnp.cos(pitch)]])
-    shank = foot @ rx @ ry
-    roll_w = jnp.arctan2(shank[2, 1], shank[1, 1])
-    pitch_w = jnp.arctan2(shank[0, 2], shank[0, 0])
-    # Shank angular velocity, world: foot's + ankle roll about the foot's x + pitch about the rolled y.
     omega = foot @ (qvel[3:6] + jnp.array([qdot[0], 0.0, 0.0]) + rx @ jnp.array([0.0, qdot[1], 0.0]))
-    axis_roll = jnp.array([1.0, 0.0, 0.0])
-    axis_pitch = jnp.array([0.0, jnp.cos(roll_w), jnp.sin(roll_w)])
-    rates = jnp.linalg.lstsq(jnp.stack([axis_roll, axis_pitch], 1), omega)[0]
-    return q.at[0].set(roll_w).at[1].set(pitch_w), qdot.at[0].set(rates[0]).at[1].set(rates[1])
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    axes = jnp.array([[0.0, c, -s * jnp.cos(roll_w)], [0.0, s, c * jnp.cos(roll_w)], [1.0, 0.0, jnp.sin(roll_w)]])
+    rates = jnp.linalg.solve(axes, omega)  # (yaw', roll', pitch') rates
+    return q.at[0].set(roll_w).at[1].set(pitch_w), qdot.at[0].set(rates[1]).at[1].set(rates[2])

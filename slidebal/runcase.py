@@ -89,7 +89,8 @@ def parse_overrides(assignments: list[str] | None) -> dict:
         key, value = parse_assignment(text)
         if key not in settable:
             raise InputError(f"--set {text}: {key!r} is not a cell parameter; valid names: {', '.join(settable)}"
-                             + (" (dx, dy and controller have their own options)" if key in FIXED else ""))
+                             + (" (dx, dy and controller have their own options)" if key in FIXED else "")
+                             + (" (the episode length is --duration)" if key == "settings.duration" else ""))
         overrides[key] = checked(key, value, f"--set {text}")
     return overrides
 

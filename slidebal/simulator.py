@@ -28,14 +28,17 @@ class Parameter:
     low: float = -math.inf  # inclusive bounds of valid values
     high: float = math.inf
     choices: tuple[str, ...] = ()  # non-empty: a categorical parameter, passed as an int index
-    follows: str = ""  # another parameter's name: a cell that does not set this one takes that one's value
+    follows: str = ""  # another parameter's name: a cell that sets that one and not this one takes its value
 
 
 def follow(values: Mapping, given: Iterable[str], parameters: tuple[Parameter, ...]) -> dict:
     """`values` (a full cell) with each parameter that follows another and is not among `given` (the
-    names the user assigned: a grid axis, a case, a draw, --set) set to the other's value."""
+    names the user assigned: a grid axis, a case, a draw, --set) set to the other's value where the
+    other is among them; a follower neither set nor led keeps its own default (per-axis defaults
+    may differ: slack_weight_roll 40 and slack_weight_pitch 1000 under slack_weight_body 10)."""
     given = set(given)
-    return dict(values) | {p.name: values[p.follows] for p in parameters if p.follows and p.name not in given}
+    return dict(values) | {p.name: values[p.follows] for p in parameters
+                           if p.follows and p.name not in given and p.follows in given}
 
 
 @dataclasses.dataclass(frozen=True)

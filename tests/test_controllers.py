@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import slidebal  # noqa: F401
-from slidebal import capi, fri, model
+from slidebal import capi, fri, model, outputs, plant
 from slidebal.controllers import qp_problem, static_jacobian
 from slidebal.params import BipedParams
 from slidebal.qp import QP, solve_qp, solve_reference
@@ -175,7 +175,11 @@ def test_output_group_gains_and_support_load_are_per_cell():
 def test_per_axis_gains_land_on_their_rows_and_follow_their_group_unless_set():
     """com_kp_y / com_kd_y are the COM y row's gains, slack_weight_roll, _pitch, _yaw the body rows'
     weights and body_kp_roll, _pitch, _yaw their stiffnesses; a cell that does not set them takes
-    com_kp, com_kd, slack_weight_body and body_kp."""
+    com_kp, com_kd, slack_weight_body and body_kp where those are set, else its own default."""
+    plain = cell.scalars()
+    assert (plain["com_kp"], plain["com_kp_y"]) == (20.0, 60.0)
+    assert [plain[f"slack_weight_{axis}"] for axis in ("roll", "pitch", "yaw")] == [40.0, 1000.0, 10.0]
+    assert [plain[f"body_kp_{axis}"] for axis in ("roll", "pitch", "yaw")] == [25.0, 30.0, 30.0]
     led = cell.scalars(dict(com_kp=20.0, com_kd=9.0, slack_weight_body=100.0, body_kp=50.0))
     assert (led["com_kp_y"], led["com_kd_y"]) == (20.0, 9.0)
     assert [led[f"slack_weight_{axis}"] for axis in ("roll", "pitch", "yaw")] == [100.0] * 3
@@ -189,8 +193,72 @@ def test_per_axis_gains_land_on_their_rows_and_follow_their_group_unless_set():
     np.testing.assert_allclose(kp[:, :2], [[20.0, 20.0], [20.0, 60.0]])
     np.testing.assert_allclose(kd[:, :2], [[9.0, 9.0], [13.0, 13.0]])  # the second cell left com_kd at 13
     np.testing.assert_allclose(w[:, 3:6], [[100.0] * 3, [3.0, 100.0, 100.0]])
-    np.testing.assert_allclose(kp[:, 3:6], [[50.0] * 3, [30.0, 16.0, 30.0]])
+    np.testing.assert_allclose(kp[:, 3:6], [[50.0] * 3, [25.0, 16.0, 30.0]])  # roll, yaw: their defaults
     np.testing.assert_allclose(kd[:, 3:6], 2.0 * np.sqrt(kp[:, 3:6]))  # critically damped per axis
+
+
+def test_controller_joint_rates_are_the_derivative_of_the_joints_it_reads():
+    """plant.controller_joints on a tilted, turned, moving foot: its qdot is the time derivative of
+    its q along the plant's motion (central differences of mj_integratePos), and the stance shank's
+    turn it takes out is the yaw that stance_pose reports (the shank's heading frame)."""
+    m = model.plant_model()
+    rng = np.random.default_rng(3)
+    qpos = np.r_[0.01, -0.02, 0.08, 1.0, 0.0, 0.0, 0.0, rng.normal(0, 0.2, 12)]
+    tilt = mujoco.MjData(m).qpos[3:7].copy()
+    mujoco.mju_axisAngle2Quat(tilt, np.array([0.3, -0.5, 4.0]) / np.linalg.norm([0.3, -0.5, 4.0]), 0.4)
+    qpos[3:7] = tilt
+    qvel = rng.normal(0, 0.5, 18)
+    with jax.enable_x64(True):
+        def moved(h):
+            out = qpos.copy()
+            mujoco.mj_integratePos(m, out, qvel, h)
+            return np.asarray(plant.controller_joints(out, qvel)[0])
+        h = 1e-6
+        _, qdot = plant.controller_joints(qpos, qvel)
+        np.testing.assert_allclose(np.asarray(qdot), (moved(h) - moved(-h)) / (2 * h), atol=1e-7)
+        q, _ = plant.controller_joints(qpos, qvel)
+        d = mujoco.MjData(m)
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(m, d)
+        _, (c, s) = plant.stance_pose(qpos)
+        level = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+        cm = model.controller_model()
+        cd = mujoco.MjData(cm)
+        cd.qpos[:] = np.asarray(q)
+        mujoco.mj_kinematics(cm, cd)
+        torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "torso")
+        ctorso = mujoco.mj_name2id(cm, mujoco.mjtObj.mjOBJ_BODY, "torso")
+        np.testing.assert_allclose(cd.xmat[ctorso].reshape(3, 3), level @ d.xmat[torso].reshape(3, 3), atol=1e-12)
+
+
+@pytest.mark.parametrize("slide, yaw", [((0.0, 0.0), 0.0), ((0.008, -0.012), 0.11)])
+def test_world_com_setpoint_reads_the_plants_com_error_through_the_measured_foot(slide, yaw):
+    """com_setpoint "world": the COM error the welded model sees against its anchored setpoint is the
+    plant's world COM error in the foot's heading (a foot slid by 8-12 mm and turned 6.3 deg, the
+    near miss's, within 1 mm). "foot" (the paper's): the setpoint stays put in the model."""
+    p = BipedParams()
+    with jax.enable_x64(True):
+        context, _, _, _, _ = rollout_cpu._jitted(p)
+        foot, world = (cell.scalars(dict(dy=0.05, com_setpoint=cell.COM_SETPOINTS.index(name))) for name in ("foot", "world"))
+        cells = {k: np.asarray([foot[k], world[k]]) for k in foot}
+        foot_ctx, world_ctx = (jax.tree.map(lambda x, i=i: x[i], context(cells)) for i in (0, 1))
+        m = model.plant_model(p)
+        d = mujoco.MjData(m)
+        d.qpos[:] = np.asarray(plant.initial_qpos(foot_ctx.q0, p))
+        d.qpos[:2] = slide
+        d.qpos[3:7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+        mujoco.mj_forward(m, d)
+        q, _ = plant.controller_joints(d.qpos, d.qvel)
+        cm = model.controller_model(p)
+        kin, _ = capi.evaluate(cm, mujoco.MjData(cm), np.asarray(q), np.zeros(12))
+        model_com = np.asarray(outputs.outputs(kin, foot_ctx.chain.mass).y[:2])
+        c, s = np.cos(yaw), np.sin(yaw)
+        world_error = d.subtree_com[1, :2] - np.asarray(world_ctx.y_set[:2])
+        np.testing.assert_allclose(model_com - np.asarray(episode.anchored(world_ctx, d.qpos).y_set[:2]),
+                                   [[c, s], [-s, c]] @ world_error, atol=1e-3)
+        np.testing.assert_array_equal(np.asarray(episode.anchored(foot_ctx, d.qpos).y_set), np.asarray(foot_ctx.y_set))
+        np.testing.assert_array_equal(np.asarray(episode.anchored(world_ctx, d.qpos).y_set[2:]), np.asarray(world_ctx.y_set[2:]))
+
 
 def test_static_controller_ankle_clip_matches_the_static_cop():
     """The clip bounds put the static CoP, (-tau_pitch, tau_roll) / (M g), on the polygon edges."""

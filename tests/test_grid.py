@@ -27,9 +27,9 @@ def test_cases_cross_the_grid_and_are_named():
 
 
 
-def test_a_following_parameter_takes_its_leaders_value_unless_set():
+def test_a_following_parameter_takes_its_leaders_value_where_that_is_set_and_it_is_not():
     from slidebal.simulator import Parameter
-    follower = Parameter("static_com_kd_ratio_y", 0.3, "s", "follows the ratio", 0.0, 10.0, follows="static_com_kd_ratio")
+    follower = Parameter("static_com_kd_ratio_y", 0.4, "s", "follows the ratio", 0.0, 10.0, follows="static_com_kd_ratio")
     parameters = fake.PARAMETERS + (follower,)
     expand = lambda table: grid.expand(config.load(table), parameters)  # noqa: E731
     led = expand({"grid": {"static_com_kd_ratio": [0.1, 0.5]}})
@@ -40,7 +40,7 @@ def test_a_following_parameter_takes_its_leaders_value_unless_set():
     assert (drawn["static_com_kd_ratio_y"] == drawn["static_com_kd_ratio"]).all()  # from a draw
     both = expand({"grid": {"static_com_kd_ratio": [0.1, 0.5], "static_com_kd_ratio_y": [2.0]}})
     assert list(both["static_com_kd_ratio_y"]) == [2.0, 2.0] and list(both["static_com_kd_ratio"]) == [0.1, 0.5]
-    assert (expand({"grid": {"dx": [0.0]}})["static_com_kd_ratio_y"] == 0.3).all()  # neither set: the default
+    assert (expand({"grid": {"dx": [0.0]}})["static_com_kd_ratio_y"] == 0.4).all()  # neither set: its own default
 
 SAMPLE = {"count": 16, "seed": 5, "mass_error": {"low": 0.5, "high": 2.0, "log": True}, "dy": {"low": -0.1, "high": 0.1}}
 

@@ -45,6 +45,13 @@ def test_unknown_parameter_is_refused_and_nothing_is_written(tmp_path, capsys):
     assert not out.exists()
 
 
+def test_episode_length_through_set_points_to_duration(tmp_path, capsys):
+    out = tmp_path / "never"
+    assert cli.main(["run", "--case", "lateral", "--backend", "cpu", "--set", "settings.duration=0.2", "--out", str(out)]) == 2
+    assert "--duration" in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_out_of_range_parameter_is_refused(tmp_path, capsys):
     out = tmp_path / "never"
     assert cli.main(["run", "--dx", "0", "--dy", "0", "--backend", "cpu", "--set", "com_kp=-1", "--out", str(out)]) == 2

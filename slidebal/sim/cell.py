@@ -21,12 +21,14 @@ from slidebal.simulator import Parameter, follow
 
 CONTROLLERS = ("sliding", "static")
 LEANS = ("rigid", "upright")  # how the initial posture is displaced (posture.displaced)
+COM_SETPOINTS = ("foot", "world")  # where the controllers hold the COM setpoint (episode.anchored)
 
 PARAMETERS = (
     Parameter("dx", 0.0, "m", "initial forward COM displacement from the setpoint", -0.5, 0.5),
     Parameter("dy", 0.0, "m", "initial lateral COM displacement (+ toward the stance side)", -0.5, 0.5),
     Parameter("controller", 0, "", "balance controller", choices=CONTROLLERS),
     Parameter("lean", 0, "", "initial posture: whole body tilted about the ankle, or torso kept upright", choices=LEANS),
+    Parameter("com_setpoint", 1, "", "COM setpoint fixed to the welded model's stance foot (the paper's model), or held at its world start point through the measured stance ankle", choices=COM_SETPOINTS),
     Parameter("mass_error", 1.0, "", "controller model link masses / true masses", 0.2, 5.0),
     Parameter("inertia_error", 1.0, "", "controller model link inertias / true inertias", 0.2, 5.0),
     Parameter("sliding", 1.0, "", "sliding term on (1) or off (0)", 0.0, 1.0),
@@ -34,27 +36,27 @@ PARAMETERS = (
     Parameter("sliding_lambda", 5.0, "1/s", "sliding surface slope lambda of eq. 20", 0.0, 1e3),
     Parameter("sliding_damping", 0.5, "1/s", "damping of the tracking error rate (eq. 18), times each joint's inertia", 0.0, 500.0),
     Parameter("sliding_phi", 0.5, "rad/s", "boundary layer of sat(s/phi); 0 -> sgn", 0.0, 100.0),
-    Parameter("com_kp", 40.0, "1/s^2", "sliding controller COM x (and y, unless com_kp_y is set) stiffness", 0.0, 1e4),
-    Parameter("com_kp_y", 40.0, "1/s^2", "sliding controller COM y stiffness; unset: com_kp", 0.0, 1e4, follows="com_kp"),
-    Parameter("com_kd", 13.0, "1/s", "sliding controller COM x (and y, unless com_kd_y is set) damping", 0.0, 1e3),
-    Parameter("com_kd_y", 13.0, "1/s", "sliding controller COM y damping; unset: com_kd", 0.0, 1e3, follows="com_kd"),
-    Parameter("body_kp", 30.0, "1/s^2", "sliding controller body roll/pitch/yaw stiffness, each unless set below (critically damped)", 0.0, 1e4),
-    Parameter("body_kp_roll", 30.0, "1/s^2", "sliding controller body roll stiffness; unset: body_kp", 0.0, 1e4, follows="body_kp"),
-    Parameter("body_kp_pitch", 30.0, "1/s^2", "sliding controller body pitch stiffness; unset: body_kp", 0.0, 1e4, follows="body_kp"),
-    Parameter("body_kp_yaw", 30.0, "1/s^2", "sliding controller body yaw stiffness; unset: body_kp", 0.0, 1e4, follows="body_kp"),
+    Parameter("com_kp", 20.0, "1/s^2", "sliding controller COM x stiffness (and y where set and com_kp_y is not)", 0.0, 1e4),
+    Parameter("com_kp_y", 60.0, "1/s^2", "sliding controller COM y stiffness; unset: com_kp where that is set", 0.0, 1e4, follows="com_kp"),
+    Parameter("com_kd", 13.0, "1/s", "sliding controller COM x damping (and y where set and com_kd_y is not)", 0.0, 1e3),
+    Parameter("com_kd_y", 13.0, "1/s", "sliding controller COM y damping; unset: com_kd where that is set", 0.0, 1e3, follows="com_kd"),
+    Parameter("body_kp", 30.0, "1/s^2", "sliding controller body roll/pitch/yaw stiffness where set, each unless set below (critically damped)", 0.0, 1e4),
+    Parameter("body_kp_roll", 25.0, "1/s^2", "sliding controller body roll stiffness; unset: body_kp where that is set", 0.0, 1e4, follows="body_kp"),
+    Parameter("body_kp_pitch", 30.0, "1/s^2", "sliding controller body pitch stiffness; unset: body_kp where that is set", 0.0, 1e4, follows="body_kp"),
+    Parameter("body_kp_yaw", 30.0, "1/s^2", "sliding controller body yaw stiffness; unset: body_kp where that is set", 0.0, 1e4, follows="body_kp"),
     Parameter("swing_kp", 60.0, "1/s^2", "sliding controller swing-foot position stiffness (critically damped)", 0.0, 1e4),
     Parameter("static_com_kp", 1000.0, "N/m", "static controller COM x/y stiffness", 0.0, 1e5),
     Parameter("static_com_kd_ratio", 0.3, "s", "static controller COM damping / stiffness", 0.0, 10.0),
     Parameter("slack_weight_com", 1e4, "", "QP cost of the COM x/y acceleration slacks", 0.0, 1e8),
-    Parameter("slack_weight_height", 100.0, "", "QP cost of the body height acceleration slack", 0.0, 1e8),
-    Parameter("slack_weight_body", 10.0, "", "QP cost of the body roll/pitch/yaw acceleration slacks (each unless set below)", 0.0, 1e8),
-    Parameter("slack_weight_roll", 10.0, "", "QP cost of the body roll acceleration slack; unset: slack_weight_body", 0.0, 1e8, follows="slack_weight_body"),
-    Parameter("slack_weight_pitch", 10.0, "", "QP cost of the body pitch acceleration slack; unset: slack_weight_body", 0.0, 1e8, follows="slack_weight_body"),
-    Parameter("slack_weight_yaw", 10.0, "", "QP cost of the body yaw acceleration slack; unset: slack_weight_body", 0.0, 1e8, follows="slack_weight_body"),
+    Parameter("slack_weight_height", 1000.0, "", "QP cost of the body height acceleration slack", 0.0, 1e8),
+    Parameter("slack_weight_body", 10.0, "", "QP cost of the body roll/pitch/yaw acceleration slacks where set (each unless set below)", 0.0, 1e8),
+    Parameter("slack_weight_roll", 40.0, "", "QP cost of the body roll acceleration slack; unset: slack_weight_body where that is set", 0.0, 1e8, follows="slack_weight_body"),
+    Parameter("slack_weight_pitch", 1000.0, "", "QP cost of the body pitch acceleration slack; unset: slack_weight_body where that is set", 0.0, 1e8, follows="slack_weight_body"),
+    Parameter("slack_weight_yaw", 10.0, "", "QP cost of the body yaw acceleration slack; unset: slack_weight_body where that is set", 0.0, 1e8, follows="slack_weight_body"),
     Parameter("slack_weight_swing", 1.0, "", "QP cost of the six swing-foot pose acceleration slacks", 0.0, 1e8),
     Parameter("torque_weight", 1e-4, "", "QP cost of joint torques", 0.0, 1e3),
-    Parameter("polygon_margin", 0.01, "m", "the sliding controller's QP keeps the FRI this far inside the foot", 0.0, 0.04),
-    Parameter("support_load", 0.068, "", "least vertical ground force the sliding controller's QP allows, / body weight", 0.0, 1.0),
+    Parameter("polygon_margin", 0.015, "m", "the sliding controller's QP keeps the FRI this far inside the foot", 0.0, 0.04),
+    Parameter("support_load", 0.95, "", "least vertical ground force the sliding controller's QP allows, / body weight", 0.0, 1.0),
     Parameter("foot_friction", 0.0, "", "friction coefficient the sliding controller's QP keeps the stance foot's ground force within; 0 -> no such rows", 0.0, 2.0),
 )
 CHOICES = {p.name for p in PARAMETERS if p.choices}  # integer-coded parameters (index into the choices)
@@ -78,7 +80,8 @@ def defaults(batch: int) -> dict[str, np.ndarray]:
 
 def scalars(overrides: Mapping = {}) -> dict:
     """One cell, parameter name -> scalar: the defaults with `overrides`; a parameter that follows
-    another (com_kp_y follows com_kp, ...) and is not overridden takes that one's value."""
+    another (com_kp_y follows com_kp, ...) and is not overridden takes that one's value where that
+    one is overridden."""
     values = {k: v[0].item() for k, v in defaults(1).items()} | dict(overrides)
     return follow(values, overrides, PARAMETERS)
 

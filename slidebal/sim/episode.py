@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from slidebal import dynamics, fri, kinematics, outputs, posture
+from slidebal import dynamics, fri, kinematics, outputs, plant, posture
 from slidebal.controllers import sliding, static_jacobian
 from slidebal.controllers.qp_problem import Problem
 from slidebal.params import BipedParams
@@ -65,6 +65,7 @@ class Context(NamedTuple):
     sliding: sliding.SlidingGains
     static: static_jacobian.StaticGains
     use_static: jax.Array  # () bool
+    com_world: jax.Array  # () bool: the COM setpoint is held in the world (com_setpoint "world")
     polygon: jax.Array  # (4,) [m] true support polygon around the stance ankle
     pelvis_z0: jax.Array  # () [m] nominal pelvis height
 
@@ -88,8 +89,21 @@ def context(cells, p: BipedParams, base: kinematics.Chain, dtype) -> Context:
         cop0=jnp.stack([dx, dy], -1),
         sliding=cell.sliding_gains(cells, p, dtype, joint_inertia), static=cell.static_gains(cells, dtype),
         use_static=jnp.asarray(cells["controller"]) == cell.CONTROLLERS.index("static"),
+        com_world=jnp.asarray(cells["com_setpoint"]) == cell.COM_SETPOINTS.index("world"),
         polygon=bcast(jnp.asarray(p.support_polygon(), dtype)), pelvis_z0=bcast(kin0.pelvis[2]),
     )
+
+
+def anchored(ctx: Context, qpos) -> Context:
+    """ctx for one control step of the plant at qpos (19,). The welded model has its stance ankle at
+    the origin and drops the foot's yaw (plant.controller_joints), so a world point w sits at
+    Rz(-yaw) (w - ankle) in it. Where the cell holds the COM setpoint in the world, its x, y are
+    read into the model so; where it is fixed to the foot (the paper's model), ctx is unchanged.
+    A foot that slides or turns then moves the model's setpoint, not the world's."""
+    ankle, (c, s) = plant.stance_pose(qpos)
+    w = ctx.y_set[:2] - ankle
+    in_model = jnp.stack([c * w[0] + s * w[1], c * w[1] - s * w[0]])
+    return ctx._replace(y_set=ctx.y_set.at[:2].set(jnp.where(ctx.com_world, in_model, ctx.y_set[:2])))
 
 
 def quantities(ctx: Context, q, qdot):

@@ -74,14 +74,16 @@ def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), 
         per_trace = max(1, settings.trace_every // settings.control_every)
         samples = []
         joints = jax.jit(controller_joints)
+        anchored = jax.jit(episode.anchored)
         for k in range(n_control):
             q, qdot = (np.asarray(x) for x in joints(d.qpos, d.qvel))
             kin, dyn = capi.evaluate(cm, cd, q, qdot)
-            pr, qp = prepare(ctx, kin, dyn, q)
+            here = anchored(ctx, d.qpos)
+            pr, qp = prepare(here, kin, dyn, q)
             if qp_log is not None:
                 qp_log.append(QP(*(None if a is None else np.asarray(a) for a in qp)))
             x, solved = _solve(qp, elastic)
-            tau, state, info = finish(ctx, pr, qp, x, solved, state, q, qdot, dt)
+            tau, state, info = finish(here, pr, qp, x, solved, state, q, qdot, dt)
             d.ctrl[:] = np.asarray(tau)
             for _ in range(settings.control_every):
                 mujoco.mj_step(m, d)

@@ -80,9 +80,10 @@ def _control_step(mx, ids: observe.Ids, ctx, carry: Carry, t, dt, settings: Sett
     d = carry.data
     q, qdot = plant.controller_joints(d.qpos, d.qvel)
     kin, dyn = episode.quantities(ctx, q, qdot)
-    pr, qp = episode.prepare(ctx, kin, dyn, q)
+    here = episode.anchored(ctx, d.qpos)
+    pr, qp = episode.prepare(here, kin, dyn, q)
     sol = SOLVE_BATCH[settings.qp_solver](qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub, *carry.qp_start)
-    tau, state, info = episode.finish(ctx, pr, qp, sol.x, sol.converged, carry.state, q, qdot, dt)
+    tau, state, info = episode.finish(here, pr, qp, sol.x, sol.converged, carry.state, q, qdot, dt)
     for _ in range(settings.control_every):
         d = plant.step(mx, d, tau.astype(d.ctrl.dtype))
     obs = observe.observation(d, ids)
