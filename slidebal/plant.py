@@ -130,14 +130,14 @@ def _quat_to_mat(q):
     ])
 
 
-
 def _shank(qpos):
-    """(rotation (3, 3), Rx(roll) (3, 3)) of the stance shank in the world: R_foot Rx(roll) Ry(pitch),
-    with roll, pitch the stance ankle's joint angles."""
+    """(shank, foot, Rx(roll)), each (3, 3): the stance shank's world orientation
+    R_foot Rx(roll) Ry(pitch), the foot's R_foot, and Rx of the stance ankle's roll joint angle."""
     roll, pitch = qpos[N_FREE_Q], qpos[N_FREE_Q + 1]
     rx = jnp.array([[1.0, 0.0, 0.0], [0.0, jnp.cos(roll), -jnp.sin(roll)], [0.0, jnp.sin(roll), jnp.cos(roll)]])
     ry = jnp.array([[jnp.cos(pitch), 0.0, jnp.sin(pitch)], [0.0, 1.0, 0.0], [-jnp.sin(pitch), 0.0, jnp.cos(pitch)]])
-    return _quat_to_mat(qpos[3:7]) @ rx @ ry, rx
+    foot = _quat_to_mat(qpos[3:7])
+    return foot @ rx @ ry, foot, rx
 
 
 def _yaw_roll_pitch(r):
@@ -170,11 +170,10 @@ def controller_joints(qpos, qvel):
     """
     qpos, qvel = jnp.asarray(qpos), jnp.asarray(qvel)
     q, qdot = qpos[N_FREE_Q:], qvel[N_FREE_V:]
-    shank, rx = _shank(qpos)
+    shank, foot, rx = _shank(qpos)
     yaw, roll_w, pitch_w = _yaw_roll_pitch(shank)
     # Shank angular velocity, world: foot's (its free joint's rate is in the foot's frame) + ankle
     # roll about the foot's x + ankle pitch about the rolled y; = yaw' z + roll' Rz x + pitch' Rz Rx y.
-    foot = _quat_to_mat(qpos[3:7])
     omega = foot @ (qvel[3:6] + jnp.array([qdot[0], 0.0, 0.0]) + rx @ jnp.array([0.0, qdot[1], 0.0]))
     c, s = jnp.cos(yaw), jnp.sin(yaw)
     axes = jnp.array([[0.0, c, -s * jnp.cos(roll_w)], [0.0, s, c * jnp.cos(roll_w)], [1.0, 0.0, jnp.sin(roll_w)]])

@@ -204,7 +204,7 @@ def test_controller_joint_rates_are_the_derivative_of_the_joints_it_reads():
     m = model.plant_model()
     rng = np.random.default_rng(3)
     qpos = np.r_[0.01, -0.02, 0.08, 1.0, 0.0, 0.0, 0.0, rng.normal(0, 0.2, 12)]
-    tilt = mujoco.MjData(m).qpos[3:7].copy()
+    tilt = np.zeros(4)
     mujoco.mju_axisAngle2Quat(tilt, np.array([0.3, -0.5, 4.0]) / np.linalg.norm([0.3, -0.5, 4.0]), 0.4)
     qpos[3:7] = tilt
     qvel = rng.normal(0, 0.5, 18)
@@ -214,9 +214,8 @@ def test_controller_joint_rates_are_the_derivative_of_the_joints_it_reads():
             mujoco.mj_integratePos(m, out, qvel, h)
             return np.asarray(plant.controller_joints(out, qvel)[0])
         h = 1e-6
-        _, qdot = plant.controller_joints(qpos, qvel)
+        q, qdot = plant.controller_joints(qpos, qvel)
         np.testing.assert_allclose(np.asarray(qdot), (moved(h) - moved(-h)) / (2 * h), atol=1e-7)
-        q, _ = plant.controller_joints(qpos, qvel)
         d = mujoco.MjData(m)
         d.qpos[:] = qpos
         mujoco.mj_kinematics(m, d)
