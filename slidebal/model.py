@@ -74,10 +74,9 @@ def _add_foot(parent, name, pos, p: BipedParams):
     sole.pos = list(centre)
     sole.contype = sole.conaffinity = 0
     sole.rgba = [0.3, 0.3, 0.35, 1]
-    r = p.contact_radius
-    for i, (x, y) in enumerate([(p.toe, 1), (p.toe, -1), (-p.heel, 1), (-p.heel, -1)]):
-        ball = body.add_geom(name=f"{name}_contact{i}", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0, 0])
-        ball.pos = [x, y * p.foot_half_width, -lz + r]
+    for i, centre in enumerate(p.contact_centres()):
+        ball = body.add_geom(name=f"{name}_contact{i}", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[p.contact_radius, 0, 0])
+        ball.pos = list(centre)
         ball.friction = [p.friction, 0.005, 0.0001]
         ball.solref = [p.contact_timeconst, 1.0]
         ball.rgba = [0.3, 0.3, 0.35, 1]

@@ -100,6 +100,13 @@ class BipedParams:
     def hip_separation(self) -> float:
         return self.hip_width * self.height
 
+    def contact_centres(self) -> tuple[tuple[float, float, float], ...]:
+        """[m] centres of a foot's four corner contact spheres in the foot (ankle) frame: toe left,
+        toe right, heel left, heel right; their lowest points are the sole's corners."""
+        z = -self.ankle_z + self.contact_radius
+        return tuple((x, y * self.foot_half_width, z) for x, y in
+                     [(self.toe, 1), (self.toe, -1), (-self.heel, 1), (-self.heel, -1)])
+
     def support_polygon(self) -> tuple[float, float, float, float]:
         """(x_min, x_max, y_min, y_max) [m] of the stance foot sole, stance ankle at the origin."""
         return (-self.heel, self.toe, -self.foot_half_width, self.foot_half_width)

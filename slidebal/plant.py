@@ -51,11 +51,8 @@ def _tilted_root(q0, tilt, z, p: BipedParams):
 
 def _corner_sinks(root, p: BipedParams):
     """(corner xy (4, 2) [m], sink (4,) [m]) of the stance sole's contact spheres below the floor."""
-    r = p.contact_radius
-    local = jnp.array([[x, y * p.foot_half_width, -p.ankle_z + r] for x, y in
-                       [(p.toe, 1), (p.toe, -1), (-p.heel, 1), (-p.heel, -1)]], root.dtype)
-    centres = root[:3] + local @ _quat_to_mat(root[3:7]).T
-    return centres[:, :2], r - centres[:, 2]
+    centres = root[:3] + jnp.array(p.contact_centres(), root.dtype) @ _quat_to_mat(root[3:7]).T
+    return centres[:, :2], p.contact_radius - centres[:, 2]
 
 
 def reachable_cop(cop, p: BipedParams = BipedParams()):

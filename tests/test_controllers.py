@@ -140,6 +140,48 @@ def test_qp_solution_keeps_fri_inside_the_shrunk_polygon(steps):
             assert np.all(np.abs(tau) <= np.asarray(ctx.sliding.limits.torque) + 1e-6)
 
 
+def test_swing_floor_rows_predict_the_swing_spheres_height_over_the_look_ahead(steps):
+    """The last four rows of the condensed QP read, for any qddot, the height each swing contact
+    sphere's centre reaches at the look-ahead T along q + qdot t + qddot t^2 / 2 (to second order),
+    checked against MuJoCo's geom positions on that path by central differences in t."""
+    cm = model.controller_model(BipedParams())
+    d = mujoco.MjData(cm)
+    spheres = [mujoco.mj_name2id(cm, mujoco.mjtObj.mjOBJ_GEOM, f"swing_foot_contact{i}") for i in range(4)]
+    rng = np.random.default_rng(1)
+    with jax.enable_x64(True):
+        for ctx, pr, qp in steps:
+            lim = ctx.sliding.limits
+            T, floor = float(lim.horizon), float(lim.swing_floor)
+            q, qdot, qddot = np.asarray(pr.q), np.asarray(pr.kin.qdot), rng.normal(0, 3.0, 12)
+
+            def height(t):  # (4,) [m] sphere centres' z at time t on the path
+                d.qpos[:] = q + qdot * t + 0.5 * qddot * t**2
+                mujoco.mj_kinematics(cm, d)
+                return d.geom_xpos[spheres, 2].copy()
+
+            e = 1e-4
+            z, zdot, zddot = height(0.0), (height(e) - height(-e)) / (2 * e), (height(e) - 2 * height(0.0) + height(-e)) / e**2
+            G, h = np.asarray(qp.G)[-4:], np.asarray(qp.h)[-4:]
+            predicted = floor + (h - G @ qddot) * T**2 / 2  # row @ qddot <= h  <=>  predicted >= floor
+            np.testing.assert_allclose(predicted, z + zdot * T + zddot * T**2 / 2, atol=2e-6)
+    assert floor == cell.scalars()["swing_clearance"] + BipedParams().contact_radius
+
+
+def test_swing_floor_rows_are_off_for_a_negative_clearance(steps):
+    """swing_clearance < 0 gives always-true rows (0 @ qddot <= 1), >= 0 the clearance plus the
+    spheres' radius as the centres' least height."""
+    c = cell.defaults(2)
+    c["swing_clearance"][:] = [0.02, -1.0]
+    with jax.enable_x64(True):
+        g = cell.sliding_gains(c, BipedParams(), np.float64, np.ones(12))
+        floor = np.asarray(g.limits.swing_floor)
+        ctx, pr, _ = steps[1]
+        off = qp_problem.condensed(pr, ctx.sliding.limits._replace(swing_floor=floor[1]), ctx.sliding.weights)
+    np.testing.assert_allclose(floor, [0.02 + BipedParams().contact_radius, -np.inf])
+    np.testing.assert_array_equal(np.asarray(off.G)[-4:], 0.0)
+    np.testing.assert_array_equal(np.asarray(off.h)[-4:], 1.0)
+
+
 def test_polygon_margin_is_per_cell():
     """Each cell's polygon_margin shrinks its QP polygon on all four sides (m)."""
     c = cell.defaults(3)

@@ -9,15 +9,17 @@ COM and angular accelerations = J qddot + Jdot qdot (eq. 8); tau = H qddot + C q
 Inequalities: torque bounds on tau, joint-angle limits as bounds on qddot, the FRI inside the
 (shrunk) support polygon and F_z >= fz_min (eq. 16), optionally friction on the stance foot
 (beyond the paper: |F_x|, |F_y| <= mu F_z and the vertical moment |M_z| <= mu r F_z, so that the
-welded-foot model's foot neither slides nor turns).
+welded-foot model's foot neither slides nor turns), and optionally the swing sole above the floor
+(beyond the paper: each corner's height predicted over the look-ahead stays above a clearance, so
+that the QP cannot lower the swing foot onto the floor to use the leg as a counterweight).
 Cost: 1/2 sum w_s slack^2 + 1/2 sum w_tau tau^2 + 1/2 eps |qddot|^2.
 
 (The paper lists only wdot_x, wdot_y; with world-frame link inertias that are not diagonal the
 FRI needs all three components, so all three are variables here.)
 
 Every variable other than qddot is an affine function of qddot, so the condensed form has qddot
-alone: n variables, 2n torque rows + 5 FRI rows + 6 friction rows (always-true when off) and n
-two-sided bounds. The controller solves the condensed form; a test shows with Clarabel that both give the same qddot
+alone: n variables, 2n torque rows + 5 FRI rows + 6 friction rows + 4 swing-sole rows (always-true
+when off) and n two-sided bounds. The controller solves the condensed form; a test shows with Clarabel that both give the same qddot
 and torques.
 """
 
@@ -31,8 +33,12 @@ import jax.numpy as jnp
 from slidebal import fri
 from slidebal.dynamics import Dynamics
 from slidebal.kinematics import Kinematics
-from slidebal.outputs import Outputs
+from slidebal.model import LINKS
+from slidebal.outputs import NAMES, Outputs
 from slidebal.qp.types import QP
+
+SWING_FOOT = LINKS.index("swing_foot")
+SWING_Z = NAMES.index("swing_z")  # the swing ankle's height among the outputs
 
 
 class Limits(NamedTuple):
@@ -46,6 +52,8 @@ class Limits(NamedTuple):
     fz_min: jax.Array  # () [N] least vertical ground force
     friction: jax.Array  # () friction coefficient mu of the foot's rows; <= 0 switches them off
     grip_radius: jax.Array  # () [m] r of |M_z| <= mu r F_z, the foot's torsional friction arm
+    swing_spheres: jax.Array  # (4, 3) [m] the swing foot's corner contact sphere centres, foot frame
+    swing_floor: jax.Array  # () [m] least height of those centres over the look-ahead; -inf: no such rows
 
 
 class Weights(NamedTuple):
@@ -95,6 +103,26 @@ def _friction_rows(w_rows, w_const, fz_rows, fz_const, lim: Limits):
     return jnp.where(mu > 0, rows, 0.0), jnp.where(mu > 0, rhs, 1.0)
 
 
+def _swing_floor_rows(ankle_rows, ankle_const, wdot_rows, wdot_const, pr: Problem, lim: Limits):
+    """Rows (4, m) and rhs (4,) of  rows @ v <= rhs  keeping each swing contact sphere's centre above
+    lim.swing_floor over the look-ahead T: z + zdot T + zddot T^2 / 2 >= floor (as _joint_bounds).
+
+    ankle_rows @ v + ankle_const = the swing ankle's z acceleration ((m,), ()), wdot_rows @ v +
+    wdot_const = the swing foot's angular acceleration about x and y ((2, m), (2,)); a centre at
+    offset d from the ankle accelerates by  ankle + (wdot x d)_z + (omega x (omega x d))_z."""
+    kin = pr.kin
+    d = lim.swing_spheres @ kin.rot[SWING_FOOT].T  # (4, 3) [m] ankle -> centre, world axes
+    omega = kin.ang_jac[SWING_FOOT] @ kin.qdot  # (3,) [rad/s]
+    z = kin.swing_ankle[2] + d[:, 2]  # (4,) [m]
+    zdot = kin.swing_jac[2] @ kin.qdot + jnp.cross(omega, d)[:, 2]  # (4,) [m/s]
+    rows = ankle_rows[None, :] + d[:, 1:2] * wdot_rows[0][None, :] - d[:, 0:1] * wdot_rows[1][None, :]
+    const = ankle_const + d[:, 1] * wdot_const[0] - d[:, 0] * wdot_const[1] + jnp.cross(omega, jnp.cross(omega, d))[:, 2]
+    T = lim.horizon
+    on = jnp.isfinite(lim.swing_floor)
+    rhs = const + 2.0 * (z + zdot * T - jnp.where(on, lim.swing_floor, 0.0)) / T**2
+    return jnp.where(on, -rows, 0.0), jnp.where(on, rhs, 1.0)
+
+
 def _horizontal_force(pr: Problem):
     """[F_x, F_y] of the floor on the stance foot, affine in qddot: sum_i m_i a_i (static foot)."""
     rows = jnp.einsum("l,lkn->kn", pr.mass[1:], pr.kin.com_jac[1:, :2])
@@ -103,7 +131,7 @@ def _horizontal_force(pr: Problem):
 
 
 def condensed(pr: Problem, lim: Limits, w: Weights) -> QP:
-    """The QP over qddot alone: n variables, 2n + 11 rows, n two-sided bounds."""
+    """The QP over qddot alone: n variables, 2n + 15 rows, n two-sided bounds."""
     n = pr.q.shape[0]
     Psi, H = pr.out.Psi, pr.dyn.H
     r = pr.yddot_des - pr.out.Psi_const  # slack = r - Psi qddot
@@ -115,8 +143,10 @@ def condensed(pr: Problem, lim: Limits, w: Weights) -> QP:
     mz_rows, mz_const = fri.yaw_moment(pr.kin, pr.mass, pr.dyn.inertia)
     fr_rows, fr_rhs = _friction_rows(jnp.concatenate([f_rows, mz_rows[None]]), jnp.append(f_const, mz_const),
                                      aff.rows[2], aff.const[2], lim)
-    G = jnp.concatenate([H, -H, fri_rows, fr_rows])
-    h = jnp.concatenate([lim.torque - pr.dyn.bias, lim.torque + pr.dyn.bias, fri_rhs, fr_rhs])
+    sw_rows, sw_rhs = _swing_floor_rows(pr.kin.swing_jac[2], pr.kin.swing_bias[2], pr.kin.ang_jac[SWING_FOOT, :2],
+                                        pr.kin.ang_bias[SWING_FOOT, :2], pr, lim)
+    G = jnp.concatenate([H, -H, fri_rows, fr_rows, sw_rows])
+    h = jnp.concatenate([lim.torque - pr.dyn.bias, lim.torque + pr.dyn.bias, fri_rhs, fr_rhs, sw_rhs])
     lb, ub = _joint_bounds(pr, lim)
     return QP(P=0.5 * (P + P.T), q=q, G=G, h=h, lb=lb, ub=ub)
 
@@ -182,13 +212,18 @@ def full(pr: Problem, lim: Limits, w: Weights) -> QP:
         jnp.kron(pr.mass[1:][None, :], jnp.eye(3, dtype=dtype)[:2]))
     fr_rows, fr_rhs = _friction_rows(jnp.concatenate([f_rows, fri_rows_acc[3:]]),
                                      jnp.append(jnp.zeros(2, dtype), fri_const[3]), fri_rows_acc[2], fri_const[2], lim)
-    G = jnp.concatenate([rows, fr_rows])
+    # Swing sole above the floor, in ycont's swing z and the swing foot's wdot (the last link's).
+    select = lambda cols: jnp.eye(nv, dtype=dtype)[cols]  # noqa: E731  rows picking variables
+    swing_wdot = L.wdot.start + 3 * (SWING_FOOT - 1) + jnp.arange(2)  # the links after the stance foot
+    sw_rows, sw_rhs = _swing_floor_rows(select(L.ycont.start + SWING_Z), jnp.zeros((), dtype), select(swing_wdot),
+                                        jnp.zeros(2, dtype), pr, lim)
+    G = jnp.concatenate([rows, fr_rows, sw_rows])
     P = jnp.zeros(nv, dtype).at[L.slack].set(w.slack).at[L.tau].set(w.torque).at[L.qddot].set(w.regularization)
     big = jnp.full(nv, jnp.inf, dtype)
     qlo, qhi = _joint_bounds(pr, lim)
     lb = (-big).at[L.qddot].set(qlo).at[L.tau].set(-lim.torque)
     ub = big.at[L.qddot].set(qhi).at[L.tau].set(lim.torque)
-    h = jnp.concatenate([rhs, fr_rhs])
+    h = jnp.concatenate([rhs, fr_rhs, sw_rhs])
     return QP(P=jnp.diag(P), q=jnp.zeros(nv, dtype), G=G, h=h, A=A, b=b, lb=lb, ub=ub)
 
 

@@ -57,6 +57,7 @@ PARAMETERS = (
     Parameter("torque_weight", 1e-4, "", "QP cost of joint torques", 0.0, 1e3),
     Parameter("polygon_margin", 0.015, "m", "the sliding controller's QP keeps the FRI this far inside the foot", 0.0, 0.04),
     Parameter("support_load", 0.95, "", "least vertical ground force the sliding controller's QP allows, / body weight", 0.0, 1.0),
+    Parameter("swing_clearance", 0.01, "m", "the sliding controller's QP keeps the swing sole this high above the floor over its look-ahead (beyond the paper); negative: no such rows", -1.0, 0.3),
     Parameter("foot_friction", 0.0, "", "friction coefficient the sliding controller's QP keeps the stance foot's ground force within; 0 -> no such rows", 0.0, 2.0),
 )
 CHOICES = {p.name for p in PARAMETERS if p.choices}  # integer-coded parameters (index into the choices)
@@ -113,7 +114,8 @@ def sliding_gains(cells: Mapping, p: BipedParams, dtype, joint_inertia) -> Slidi
         torque=full(np.array([j.torque for j in p.joints])),
         q_min=full(np.array([j.range[0] for j in p.joints])), q_max=full(np.array([j.range[1] for j in p.joints])),
         polygon=polygon, horizon=full(JOINT_HORIZON), fz_min=c["support_load"] * p.mass * GRAVITY, friction=c["foot_friction"],
-        grip_radius=full(GRIP_RADIUS),
+        grip_radius=full(GRIP_RADIUS), swing_spheres=full(np.array(p.contact_centres())),
+        swing_floor=jnp.where(c["swing_clearance"] >= 0, c["swing_clearance"] + p.contact_radius, -jnp.inf),
     )
     body_weights = (c["slack_weight_roll"], c["slack_weight_pitch"], c["slack_weight_yaw"])
     slack = _rows(c["slack_weight_com"], c["slack_weight_com"],
