@@ -35,6 +35,7 @@ from slidebal.store import check_writable
 PAPER = pathlib.Path(slidebal.__file__).parents[1] / "sweeps" / "paper.toml"
 DEFAULT_DURATION = 3.0  # [s]
 TRACE_EVERY = 2  # plant steps between trace samples (4 ms at the default 2 ms step)
+FALL_TAIL = 0.2  # [s] the panels show this much of an episode after its fall
 FIXED = ("dx", "dy", "controller")  # set by --case/--dx/--dy and --controller, not by --set
 QPOS_NAMES = ("root_x", "root_y", "root_z", "root_qw", "root_qx", "root_qy", "root_qz", *(j.name for j in JOINTS))
 
@@ -155,16 +156,26 @@ def trace_table(trace: dict) -> pd.DataFrame:
     return pd.DataFrame(columns)
 
 
-def draw(case: Case, tables: dict[str, pd.DataFrame], qpos: dict[str, np.ndarray], out: pathlib.Path):
-    """The panels of every controller; returns (written paths, notes)."""
+def until_fall(table: pd.DataFrame, fall_time: float) -> pd.DataFrame:
+    """The trace up to FALL_TAIL after a fall (all of it without one): what follows is a body
+    tumbling on the floor, whose accelerations would set the panels' scale."""
+    return table if not np.isfinite(fall_time) else table[table.t <= fall_time + FALL_TAIL]
+
+
+def draw(case: Case, tables: dict[str, pd.DataFrame], qpos: dict[str, np.ndarray], out: pathlib.Path,
+         fall_times: dict[str, float]):
+    """The panels of every controller, each cut FALL_TAIL after its fall (fall_times: controller ->
+    [s], NaN if none); returns (written paths, notes)."""
     polygon = BipedParams().support_polygon()
     paths, notes = [], []
+    tables = {c: until_fall(table, fall_times[c]) for c, table in tables.items()}
     for controller, table in tables.items():
-        title = f"{case.label}, {controller}"
+        fell = f" (fell at {fall_times[controller]:.3g} s)" if np.isfinite(fall_times[controller]) else ""
+        title = f"{case.label}, {controller}{fell}"
         paths += [figures.com_fri(table, polygon, title, out / f"{controller}_com_fri.png"),
                   figures.com_acceleration(table, title, out / f"{controller}_com_acceleration.png"),
                   figures.body_angles(table, title, out / f"{controller}_body_angles.png")]
-        strip, note = figures.film_strip(table.t.to_numpy(), qpos[controller], title, out / f"{controller}_film.png")
+        strip, note = figures.film_strip(table.t.to_numpy(), qpos[controller][:len(table)], title, out / f"{controller}_film.png")
         paths += [strip] if strip else []
         notes += [note] if note and note not in notes else []
     if len(tables) > 1:
@@ -200,7 +211,7 @@ def main(args: argparse.Namespace) -> int:
                      "dx": case.dx, "dy": case.dy, "backend": case.backend, "duration": case.settings.duration})
     summary = pd.DataFrame(rows)
     summary.to_csv(out / "summary.csv", index=False)
-    paths, notes = draw(case, tables, qpos, out)
+    paths, notes = draw(case, tables, qpos, out, {r["controller"]: float(r["fall_time"]) for r in rows})
     (out / "README.md").write_text(_readme(case, getattr(args, "command_line", None), paths, notes))
     for note in notes:
         print(f"note: {note}")

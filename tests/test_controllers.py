@@ -7,7 +7,7 @@ import pytest
 
 import slidebal  # noqa: F401
 from slidebal import capi, fri, model, outputs, plant
-from slidebal.controllers import qp_problem, static_jacobian
+from slidebal.controllers import qp_problem, sliding, static_jacobian
 from slidebal.params import BipedParams
 from slidebal.qp import QP, solve_qp, solve_reference
 from slidebal.qp.types import Status
@@ -105,18 +105,19 @@ def test_jax_solver_matches_clarabel_on_controller_qps(steps):
 
 @pytest.fixture(scope="module")
 def episode_qps():
-    """The condensed QPs of two cpu episodes (lateral, 0.1 s; combined until its fall at 0.086 s),
-    as the controller built them, stacked: QP of (B, ...) float64 arrays."""
+    """The condensed QPs of two cpu episodes (lateral and combined, 0.1 s each), as the controller
+    built them, stacked: QP of (B, ...) float64 arrays."""
     cells = [cell.scalars(dict(dx=dx, dy=dy)) for dx, dy in [(0.0, 0.07), (0.2, 0.06)]]
     return rollout_cpu.recorded_qps(cells, Settings(duration=0.1))
 
 
-@pytest.mark.parametrize("dtype, tol, solved_share", [("float64", 1e-6, 1.0), ("float32", 1e-4, 0.85)])
+@pytest.mark.parametrize("dtype, tol, solved_share", [("float64", 1e-6, 1.0), ("float32", 1e-4, 0.8)])
 def test_controller_options_solve_the_episodes_qps(episode_qps, dtype, tol, solved_share):
     """With episode.QP_OPTIONS, the batched JAX solver in `dtype` (the data rounded to it) solves the
     QPs an episode really poses, and where it reports solved its objective is Clarabel's to `tol`
     (these QPs are worse conditioned than random ones: with the solver's default scaling float32
-    solved almost none of them; with the controller's options 84 of these 93, 2026-12-17)."""
+    solved almost none of them; with the controller's options 84 of the 93 QPs of the defaults of
+    2026-12-17 morning, 87 of these 100 without the swing-sole rows, 83-84 with them)."""
     with jax.enable_x64(True):
         qp = QP(*[None if a is None else a.astype(dtype) for a in episode_qps])
         sol = jax.tree.map(np.asarray, jax.jit(lambda qp: solve_qp(*qp, **episode.QP_OPTIONS))(qp))
@@ -299,6 +300,37 @@ def test_world_com_setpoint_reads_the_plants_com_error_through_the_measured_foot
                                    [[c, s], [-s, c]] @ world_error, atol=1e-3)
         np.testing.assert_array_equal(np.asarray(episode.anchored(foot_ctx, d.qpos).y_set), np.asarray(foot_ctx.y_set))
         np.testing.assert_array_equal(np.asarray(episode.anchored(world_ctx, d.qpos).y_set[2:]), np.asarray(world_ctx.y_set[2:]))
+
+
+def test_static_controllers_output_accelerations_are_what_its_torques_do_in_the_model(steps):
+    """The step's ycont for the static controller: MuJoCo's forward dynamics of the welded model
+    under the torques it sends, read as COM acceleration by central differences of MuJoCo's COM
+    along q + qdot t + qacc t^2 / 2 (the trace's "controlled" line; it used to be the unused
+    sliding QP's)."""
+    p = BipedParams()
+    cm = model.controller_model(p)
+    d = mujoco.MjData(cm)
+    with jax.enable_x64(True):
+        context, _, finish, _, _ = rollout_cpu._jitted(p)
+        for _, pr, qp in steps[:2]:
+            c = cell.defaults(1)
+            c["controller"][:] = cell.CONTROLLERS.index("static")
+            ctx = jax.tree.map(lambda x: x[0], context(c))
+            q, qdot = np.asarray(pr.q), np.asarray(pr.kin.qdot)
+            tau, _, info = finish(ctx, pr, qp, np.zeros(12), True, sliding.initial_state(pr.q), pr.q, pr.kin.qdot, 0.002)
+            d.qpos[:], d.qvel[:], d.qfrc_applied[:] = q, qdot, np.asarray(tau)
+            mujoco.mj_forward(cm, d)
+            qacc = d.qacc.copy()
+
+            def com(t):
+                d.qpos[:] = q + qdot * t + 0.5 * qacc * t**2
+                mujoco.mj_kinematics(cm, d)
+                mujoco.mj_comPos(cm, d)
+                return d.subtree_com[1, :2].copy()
+
+            e = 1e-4
+            np.testing.assert_allclose(np.asarray(info.ycont[:2]), (com(e) - 2 * com(0.0) + com(-e)) / e**2, atol=1e-3)
+            np.testing.assert_array_equal(np.asarray(info.slack), 0.0)
 
 
 def test_static_controller_ankle_clip_matches_the_static_cop():

@@ -1,9 +1,10 @@
 """`slidebal run` on the cpu backend: files written, bad input refused before anything is written."""
 
+import numpy as np
 import pandas as pd
 import pytest
 
-from slidebal import cli
+from slidebal import cli, runcase
 from slidebal.sim.episode import METRICS
 
 CONTROLLERS = ("sliding", "static")
@@ -35,6 +36,12 @@ def test_run_writes_summary_traces_and_figures(run_folder):
     assert (out / "forward_com.png").stat().st_size > 0
     readme = (out / "README.md").read_text()
     assert all(f"{c}_film.png" in readme for c in CONTROLLERS) or "film strip not rendered" in readme
+
+
+def test_panels_stop_shortly_after_a_fall():
+    table = pd.DataFrame({"t": np.arange(1, 751) * 0.004})
+    assert runcase.until_fall(table, 0.062).t.max() == pytest.approx(0.26)
+    assert len(runcase.until_fall(table, np.nan)) == 750
 
 
 def test_unknown_parameter_is_refused_and_nothing_is_written(tmp_path, capsys):

@@ -121,7 +121,7 @@ class StepInfo(NamedTuple):
     fri: jax.Array  # (2,) [m] FRI the controller's model predicts for its torques
     fz: jax.Array  # () [N] vertical ground force on the welded foot the model predicts (FRI undefined at <= 0)
     yddot_des: jax.Array  # (12,)
-    ycont: jax.Array  # (12,)
+    ycont: jax.Array  # (12,) output accelerations: the QP's (sliding), the model's for the torques (static)
     slack: jax.Array  # (12,) zero for the static controller
     tau: jax.Array  # (n,) [N m] to the plant
     qp_unsolved: jax.Array  # () bool: the sliding controller acted on a QP iterate its solver did not call solved
@@ -136,8 +136,11 @@ def finish(ctx: Context, pr: Problem, qp, qddot, solved, state: sliding.SlidingS
     tau_model = jnp.where(ctx.use_static, tau_static, cmd.tau)
     qddot_model = jnp.linalg.solve(pr.dyn.H, tau_model - pr.dyn.bias)  # the model's prediction
     fri_xy, fz = fri.point(fri.affine(pr.kin, ctx.chain.mass, pr.dyn.inertia), qddot_model)
+    # The static controller's output accelerations are the model's for its torques (the sliding
+    # controller's QP, solved in a mixed batch anyway, is not its).
+    ycont = jnp.where(ctx.use_static, pr.out.Psi @ qddot_model + pr.out.Psi_const, cmd.ycont)
     slack = jnp.where(ctx.use_static, 0.0, cmd.slack)
-    return tau, next_state, StepInfo(fri_xy, fz, pr.yddot_des, cmd.ycont, slack, tau, ~ctx.use_static & ~solved)
+    return tau, next_state, StepInfo(fri_xy, fz, pr.yddot_des, ycont, slack, tau, ~ctx.use_static & ~solved)
 
 
 class Observation(NamedTuple):
