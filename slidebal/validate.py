@@ -5,9 +5,9 @@
     kinematics  JAX kinematics + dynamics vs MuJoCo's C API (slidebal.capi) at random states, float64
     plant       up to PLANT_STEPS steps of the MJX plant vs C MuJoCo's mj_step from the same states
                 and torques, float32 and float64 (only when the backend resolves to jax)
-    episode     one short episode of the same cell on the cpu and jax backends: COM trajectories
-                and outcome (only when the backend to validate resolves to jax: MJX compiles for
-                minutes on a CPU)
+    episode     the paper's three cases x both controllers on the cpu and jax backends: COM
+                trajectories up to a fall and outcomes (only when the backend to validate resolves
+                to jax: MJX compiles for minutes on a CPU)
 
 Exit code 0 when every check that ran passed, else 1.
 """
@@ -39,7 +39,7 @@ COM_TOLERANCE_MM = 5.0  # [mm] COM trajectory deviation over the first COM_WINDO
 COM_WINDOW = 1.0  # [s]
 QP_CELL = dict(dx=0.1, dy=0.04)  # [m] a disturbance that makes the QP work
 QP_STEPS = (10, 25)  # plant steps into the episode after which QPs are taken (besides the initial posture)
-EPISODE_CELL = dict(dx=0.0, dy=0.02)  # [m]
+EPISODE_CASES = ((0.0, 0.07), (0.23, 0.0), (0.2, 0.06))  # [m] the paper's lateral, forward, combined (sweeps/paper.toml)
 PLANT_STEPS = 300
 PLANT_CELLS = ((0.0, 0.0), (0.05, 0.01))  # [m] (dx, dy) of the rigid-lean postures the plant check starts from
 PLANT_TOLERANCE_MM = {"float32": 1.0, "float64": 1e-3}  # [mm] max body-position deviation over PLANT_STEPS
@@ -133,25 +133,32 @@ def check_kinematics(n_states: int = N_RANDOM_STATES, seed: int = 0) -> Check:
 
 
 def check_episode(duration: float) -> Check:
-    """One episode of EPISODE_CELL (sliding) on cpu and jax: max COM deviation [mm] and outcome."""
+    """The paper's three cases x both controllers on cpu and jax (one jax batch): the largest COM
+    deviation [mm] over the first COM_WINDOW, up to the earlier fall of the two backends (what follows
+    is a body tumbling on the floor), and each episode's outcome."""
     from slidebal.sim.rollout_cpu import episode_cpu
     from slidebal.sim.rollout_jax import rollout
 
     settings = Settings(duration=duration, trace_every=5)
-    cell_ = cell.scalars(EPISODE_CELL)
-    cpu_metrics, cpu_trace = episode_cpu(cell_, settings, keep_trace=True)
-    batch = {k: np.asarray([v], np.int32 if k in cell.CHOICES else np.float32) for k, v in cell_.items()}
+    cells = [cell.scalars(dict(dx=dx, dy=dy, controller=k)) for dx, dy in EPISODE_CASES for k in range(len(cell.CONTROLLERS))]
+    batch = {k: np.asarray([c[k] for c in cells], np.int32 if k in cell.CHOICES else np.float32) for k in cells[0]}
     jax_metrics, jax_trace = jax.device_get(rollout(batch, settings, keep_trace=True))
     steps = lambda t: np.round(np.asarray(t) / settings.sim_dt).astype(int)  # noqa: E731  sample times as steps
-    common, i_cpu, i_jax = np.intersect1d(steps(cpu_trace.t), steps(jax_trace.t[0]), return_indices=True)
-    window = common * settings.sim_dt <= COM_WINDOW + 1e-9
-    deviation = 1e3 * np.max(np.linalg.norm(cpu_trace.com[i_cpu][window] - jax_trace.com[0][i_jax][window], axis=-1),
-                             initial=0.0)  # [mm]
     outcome = lambda m: (bool(np.asarray(m["fell"]).item()), bool(np.asarray(m["success"]).item()))  # noqa: E731
-    same = outcome(cpu_metrics) == outcome(jax_metrics)
-    return Check("episode", float(deviation), COM_TOLERANCE_MM, "mm", bool(deviation <= COM_TOLERANCE_MM and same),
-                 f"{duration} s, {int(window.sum())} samples; (fell, success) cpu {outcome(cpu_metrics)}, "
-                 f"jax {outcome(jax_metrics)}")
+    worst, same, details = 0.0, True, []
+    for i, cell_ in enumerate(cells):
+        cpu_metrics, cpu_trace = episode_cpu(cell_, settings, keep_trace=True)
+        jax_one = {k: v[i] for k, v in jax_metrics.items()}
+        common, i_cpu, i_jax = np.intersect1d(steps(cpu_trace.t), steps(jax_trace.t[i]), return_indices=True)
+        until = np.nanmin([COM_WINDOW, cpu_metrics["fall_time"], jax_one["fall_time"]])  # [s]
+        window = common * settings.sim_dt <= until + 1e-9
+        deviation = 1e3 * np.max(np.linalg.norm(cpu_trace.com[i_cpu][window] - jax_trace.com[i][i_jax][window], axis=-1),
+                                 initial=0.0)  # [mm]
+        worst, same = max(worst, deviation), same and outcome(cpu_metrics) == outcome(jax_one)
+        details.append(f"({cell_['dx']}, {cell_['dy']}) {cell.CONTROLLERS[cell_['controller']]} {deviation:.3f} mm to "
+                       f"{until:.3f} s, (fell, success) cpu {outcome(cpu_metrics)} jax {outcome(jax_one)}")
+    return Check("episode", float(worst), COM_TOLERANCE_MM, "mm", bool(worst <= COM_TOLERANCE_MM and same),
+                 f"{duration} s episodes; " + "; ".join(details))
 
 
 def plant_start(dx: float, dy: float):

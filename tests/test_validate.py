@@ -25,7 +25,7 @@ def test_kinematics_check_passes():
 
 @pytest.mark.mjx
 def test_episode_check_passes():
-    """One 0.05 s episode on both backends (MJX compiles for a minute or more on a CPU), in a fresh
+    """The paper's six episodes, 0.05 s, on both backends (MJX compiles for minutes on a CPU), in a fresh
     interpreter: at the end of the whole suite's process (hundreds of programs compiled before) the
     compile of this program crashed the process (SIGSEGV/SIGABRT, 2026-12-12); alone it passes."""
     code = "from slidebal import validate; c = validate.check_episode(0.05); print(c); raise SystemExit(0 if c.passed else 1)"
