@@ -54,6 +54,18 @@ def _np(qp):
     return [None if a is None else np.asarray(a) for a in qp]
 
 
+def _along_path(cm, d, q, qdot, qddot, read, e=1e-4):
+    """(value, rate, acceleration) at t = 0 of read(d) along q + qdot t + qddot t^2 / 2 in the
+    welded model, by central differences of MuJoCo's kinematics (read runs after mj_kinematics)."""
+    def at(t):
+        d.qpos[:] = q + qdot * t + 0.5 * qddot * t**2
+        mujoco.mj_kinematics(cm, d)
+        return read(d)
+
+    before, now, after = at(-e), at(0.0), at(e)
+    return now, (after - before) / (2 * e), (after - 2 * now + before) / e**2
+
+
 def test_full_and_condensed_qp_agree_with_clarabel(steps):
     with jax.enable_x64(True):
         for ctx, pr, qp in steps:
@@ -153,15 +165,9 @@ def test_swing_floor_rows_predict_the_swing_spheres_height_over_the_look_ahead(s
         for ctx, pr, qp in steps:
             lim = ctx.sliding.limits
             T, floor = float(lim.horizon), float(lim.swing_floor)
-            q, qdot, qddot = np.asarray(pr.q), np.asarray(pr.kin.qdot), rng.normal(0, 3.0, 12)
-
-            def height(t):  # (4,) [m] sphere centres' z at time t on the path
-                d.qpos[:] = q + qdot * t + 0.5 * qddot * t**2
-                mujoco.mj_kinematics(cm, d)
-                return d.geom_xpos[spheres, 2].copy()
-
-            e = 1e-4
-            z, zdot, zddot = height(0.0), (height(e) - height(-e)) / (2 * e), (height(e) - 2 * height(0.0) + height(-e)) / e**2
+            qddot = rng.normal(0, 3.0, 12)
+            z, zdot, zddot = _along_path(cm, d, np.asarray(pr.q), np.asarray(pr.kin.qdot), qddot,
+                                         lambda d: d.geom_xpos[spheres, 2].copy())  # (4,) [m] sphere centres' z
             G, h = np.asarray(qp.G)[-4:], np.asarray(qp.h)[-4:]
             predicted = floor + (h - G @ qddot) * T**2 / 2  # row @ qddot <= h  <=>  predicted >= floor
             np.testing.assert_allclose(predicted, z + zdot * T + zddot * T**2 / 2, atol=2e-6)
@@ -320,16 +326,13 @@ def test_static_controllers_output_accelerations_are_what_its_torques_do_in_the_
             tau, _, info = finish(ctx, pr, qp, np.zeros(12), True, sliding.initial_state(pr.q), pr.q, pr.kin.qdot, 0.002)
             d.qpos[:], d.qvel[:], d.qfrc_applied[:] = q, qdot, np.asarray(tau)
             mujoco.mj_forward(cm, d)
-            qacc = d.qacc.copy()
 
-            def com(t):
-                d.qpos[:] = q + qdot * t + 0.5 * qacc * t**2
-                mujoco.mj_kinematics(cm, d)
+            def com(d):  # (2,) [m] the model's COM x, y
                 mujoco.mj_comPos(cm, d)
                 return d.subtree_com[1, :2].copy()
 
-            e = 1e-4
-            np.testing.assert_allclose(np.asarray(info.ycont[:2]), (com(e) - 2 * com(0.0) + com(-e)) / e**2, atol=1e-3)
+            _, _, com_acc = _along_path(cm, d, q, qdot, d.qacc.copy(), com)
+            np.testing.assert_allclose(np.asarray(info.ycont[:2]), com_acc, atol=1e-3)
             np.testing.assert_array_equal(np.asarray(info.slack), 0.0)
 
 
