@@ -6,7 +6,8 @@ y_<output> [m | rad] (outputs in the order of `slidebal.outputs.NAMES`), tau_<jo
 qpos_<coordinate>. Every function writes one PNG and returns its path.
 
     com_fri          COM, predicted FRI and plant CoP vs time with the polygon edges (Figs. 2B, 3B, 4B-C)
-    com_acceleration desired / actual / controlled / slack COM acceleration (Figs. 2C, 3C)
+    com_acceleration desired / actual / controlled / slack COM acceleration (Figs. 2C, 3C), with
+                     the range an FRI inside the controller's polygon allows without turning the body
     body_angles      body roll and pitch (Figs. 2D, 3D)
     forward_com      forward COM of several controllers on one axis (Fig. 5)
     film_strip       frames of the plant rendered with mujoco.Renderer from camera "side"
@@ -22,6 +23,8 @@ import pathlib
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
+
+from slidebal.dynamics import GRAVITY
 
 GL_BACKENDS = ("egl", "osmesa")  # tried in this order when MUJOCO_GL is unset
 SMOOTH_S = 0.02  # [s] centred moving-average window of the finite-difference COM acceleration
@@ -70,11 +73,24 @@ def actual_com_acceleration(trace: pd.DataFrame, axis: str) -> np.ndarray:
     return pd.Series(acceleration).rolling(window, center=True, min_periods=1).mean().to_numpy()
 
 
-def com_acceleration(trace: pd.DataFrame, title: str, path: pathlib.Path) -> pathlib.Path:
-    """Desired, actual (plant), controlled (ycont) and slack COM acceleration [m/s^2], x and y."""
+def pendulum_range(trace: pd.DataFrame, polygon, axis: str) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) [m/s^2]: the COM acceleration along `axis` that an FRI inside `polygon` (x_min,
+    x_max, y_min, y_max) [m] gives when the body's angular momentum and the COM height stay
+    constant (the linear inverted pendulum: com'' = g (com - fri) / com_z). A desired acceleration
+    outside it needs the body to turn (hip strategy), and what the QP cannot get that way is slack."""
+    low, high = polygon[:2] if axis == "x" else polygon[2:]
+    com, rate = trace[f"com_{axis}"].to_numpy(), GRAVITY / trace.com_z.to_numpy()  # [m], [1/s^2]
+    return rate * (com - high), rate * (com - low)
+
+
+def com_acceleration(trace: pd.DataFrame, polygon, title: str, path: pathlib.Path) -> pathlib.Path:
+    """Desired, actual (plant), controlled (ycont) and slack COM acceleration [m/s^2], x and y, over
+    the pendulum range of the polygon (x_min, x_max, y_min, y_max) [m] the controller keeps its FRI in."""
     fig = Figure(figsize=(7, 5.5))
     for i, axis in enumerate(AXES):
         ax = fig.add_subplot(2, 1, i + 1)
+        ax.fill_between(trace.t, *pendulum_range(trace, polygon, axis), color="0.85", linewidth=0,
+                        label="FRI in polygon, body not turning")
         ax.plot(trace.t, trace[f"yddot_des_com_{axis}"], label="desired")
         ax.plot(trace.t, actual_com_acceleration(trace, axis), label="actual (plant COM)")
         ax.plot(trace.t, trace[f"ycont_com_{axis}"], label="controlled", linestyle=":")

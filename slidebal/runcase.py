@@ -172,8 +172,9 @@ def draw(case: Case, tables: dict[str, pd.DataFrame], qpos: dict[str, np.ndarray
     for controller, table in tables.items():
         fell = f" (fell at {fall_times[controller]:.3g} s)" if np.isfinite(fall_times[controller]) else ""
         title = f"{case.label}, {controller}{fell}"
+        fri_polygon = BipedParams().support_polygon(case.cell(controller)["polygon_margin"] if controller == "sliding" else 0.0)
         paths += [figures.com_fri(table, polygon, title, out / f"{controller}_com_fri.png"),
-                  figures.com_acceleration(table, title, out / f"{controller}_com_acceleration.png"),
+                  figures.com_acceleration(table, fri_polygon, title, out / f"{controller}_com_acceleration.png"),
                   figures.body_angles(table, title, out / f"{controller}_body_angles.png")]
         strip, note = figures.film_strip(table.t.to_numpy(), qpos[controller][:len(table)], title, out / f"{controller}_film.png")
         paths += [strip] if strip else []

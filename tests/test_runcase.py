@@ -4,7 +4,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from slidebal import cli, runcase
+from slidebal import cli, figures, runcase
+from slidebal.figures import AXES
 from slidebal.sim.episode import METRICS
 
 CONTROLLERS = ("sliding", "static")
@@ -72,3 +73,18 @@ def test_unknown_case_is_refused(tmp_path, capsys):
     error = capsys.readouterr().err
     assert "sideways" in error and "lateral" in error
     assert not out.exists()
+
+
+@pytest.mark.parametrize("axis, edge", [("x", 1), ("y", 2)])
+def test_pendulum_range_edge_is_the_inverted_pendulum_on_that_edge(axis, edge):
+    """A point mass at constant height with its centre of pressure held on one polygon edge moves
+    as com(t) = p + (com0 - p) cosh(w t), w^2 = g / z: its acceleration is that edge's bound."""
+    polygon, z, com0 = (-0.03, 0.2, -0.02, 0.02), 0.95, (0.23, 0.05)[AXES.index(axis)]
+    t = np.linspace(0.0, 0.3, 301)
+    p, w = polygon[edge], np.sqrt(figures.GRAVITY / z)
+    com = p + (com0 - p) * np.cosh(w * t)
+    trace = pd.DataFrame({"t": t, "com_z": z, f"com_{axis}": com})
+    low, high = figures.pendulum_range(trace, polygon, axis)
+    bound = (low, high)[1 - edge % 2]  # the upper edge (x_max, y_max) gives the lowest acceleration
+    np.testing.assert_allclose(bound, w**2 * (com0 - p) * np.cosh(w * t), rtol=1e-12)
+    assert np.all(low < high)
