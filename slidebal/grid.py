@@ -95,8 +95,13 @@ class Batch:
 
 
 def batches(cells: pd.DataFrame, parameters: tuple[Parameter, ...], size: int) -> Iterator[Batch]:
-    """Consecutive fixed-size batches of `cells`, the last one padded."""
-    for start in range(0, len(cells), size):
-        chunk = cells.iloc[start : start + size]
+    """Fixed-size batches of `cells`, the last one padded. Cells are taken in their order after a
+    stable sort by the categorical parameters, so each choice (a controller, ...) fills batches of
+    its own where the sizes allow: a program can then skip the branches no member of a batch takes
+    (the jax backend skips the sliding controller's QP in a batch of static ones)."""
+    categorical = [p.name for p in parameters if p.choices and p.name in cells]
+    ordered = cells.sort_values(categorical, kind="stable") if categorical else cells
+    for start in range(0, len(ordered), size):
+        chunk = ordered.iloc[start : start + size]
         yield Batch(chunk, pad(to_arrays(chunk, parameters), size))
 

@@ -9,7 +9,9 @@ import pytest
 import slidebal  # noqa: F401
 from slidebal.errors import InputError
 from slidebal.params import BipedParams
-from slidebal.sim import cell, rollout_cpu, rollout_jax
+from slidebal.qp import solve_qp_fixed
+from slidebal.qp.random_qp import controller_qps
+from slidebal.sim import cell, episode, rollout_cpu, rollout_jax
 from slidebal.sim.simulator import BipedSimulator
 from slidebal.simulator import Settings
 
@@ -47,6 +49,33 @@ def test_jax_metrics_are_finite_and_complete(jax_run):
     assert set(metrics) == set(BipedSimulator.metrics)
     assert np.all(np.isfinite(metrics["min_cop_margin"]))
     assert not metrics["fell"][0]  # a small disturbance inside the foot, 40 ms in
+
+
+@pytest.mark.mjx
+def test_a_batch_of_static_instances_runs_its_episodes_as_a_mixed_batch_does(cells, jax_run):
+    """The same compiled program on a batch with no sliding instance (its QP skipped)."""
+    static = {k: np.repeat(v[1:], 2) for k, v in cells.items()}
+    _, trace = jax.device_get(rollout_jax.rollout(static, SETTINGS, keep_trace=True))
+    np.testing.assert_array_equal(np.asarray(trace.com[0]), np.asarray(jax_run[1].com[1]))
+    np.testing.assert_array_equal(np.asarray(trace.tau[1]), np.asarray(jax_run[1].tau[1]))
+
+
+def test_the_control_step_qp_is_skipped_for_a_batch_without_sliding_instances():
+    """SOLVE_BATCH under vmap: a batch with an active instance solves every member as the batch
+    solver does; a batch with none returns each warm start, unsolved after 0 iterations."""
+    with jax.enable_x64(True):
+        qp = controller_qps(np.random.default_rng(7), 4)
+        args = (qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub)
+        warm = (np.full((4, 12), 0.25), np.ones((4, 29)))
+        solve = jax.jit(jax.vmap(rollout_jax.SOLVE_BATCH["fixed"]))
+        some = solve(*args, *warm, np.array([False, True, False, False]))
+        none = solve(*args, *warm, np.zeros(4, bool))
+        direct = solve_qp_fixed(*args, warm_start=warm, **episode.FIXED_QP_OPTIONS)
+    np.testing.assert_array_equal(np.asarray(some.x), np.asarray(direct.x))
+    assert np.asarray(some.converged).all()
+    np.testing.assert_array_equal(np.asarray(none.x), warm[0])
+    np.testing.assert_array_equal(np.asarray(none.z), warm[1])
+    assert not np.asarray(none.converged).any() and (np.asarray(none.iterations) == 0).all()
 
 
 def test_cpu_simulator_runs_a_batch(cells):

@@ -1,7 +1,11 @@
-"""The cpu backend's process pool: kept from batch to batch, replaced after one of its workers dies."""
+"""The cpu backend's process pool: kept from batch to batch, replaced after one of its workers dies,
+the batch's unfinished episodes run again on the new pool."""
 
 import concurrent.futures.process
 import os
+import signal
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -12,20 +16,44 @@ from slidebal.simulator import Settings
 SETTINGS = Settings(duration=0.01)
 
 
-def test_the_pool_is_kept_between_batches_and_replaced_after_a_worker_dies():
-    cells = cell.defaults(2)
-    cells["dx"][:] = [0.02, 0.05]
+@pytest.fixture(scope="module")
+def cells():
+    c = cell.defaults(2)
+    c["dx"][:] = [0.02, 0.05]
+    return c
+
+
+def _assert_equal(result, reference):
+    for name, values in reference.items():
+        np.testing.assert_array_equal(result[name], values, err_msg=name)
+
+
+def test_the_pool_is_kept_between_batches_and_replaced_after_a_worker_dies(cells):
     first = rollout_cpu.rollout(cells, SETTINGS, workers=2)
     pool = rollout_cpu._pool(2)
     again = rollout_cpu.rollout(cells, SETTINGS, workers=2)
     assert rollout_cpu._pool(2) is pool
     with pytest.raises(concurrent.futures.process.BrokenProcessPool):
-        pool.submit(os._exit, 1).result()  # a worker dies, as one killed for memory would
-    with pytest.raises(concurrent.futures.process.BrokenProcessPool):
-        rollout_cpu.rollout(cells, SETTINGS, workers=2)
+        pool.submit(os._exit, 1).result()  # a worker dies between batches
     after = rollout_cpu.rollout(cells, SETTINGS, workers=2)
     assert rollout_cpu._pool(2) is not pool
     serial = rollout_cpu.rollout(cells, SETTINGS, workers=1)
-    for name, values in serial.items():
-        for result in (first, again, after):
-            np.testing.assert_array_equal(result[name], values, err_msg=name)
+    for result in (first, again, after):
+        _assert_equal(result, serial)
+
+
+def test_a_worker_killed_during_a_batch_costs_no_episode(cells):
+    """SIGKILL to a worker while the batch runs, as the kernel's out-of-memory killer sends."""
+    settings = Settings(duration=0.3)
+    batch = {k: np.tile(v, 2) for k, v in cells.items()}  # 4 episodes on 2 workers
+    reference = rollout_cpu.rollout(batch, settings, workers=2)  # the workers are up and warm
+    pool = rollout_cpu._pool(2)
+    victim = next(iter(pool._processes))
+    killer = threading.Timer(1.0, os.kill, (victim, signal.SIGKILL))
+    killer.start()
+    started = time.perf_counter()
+    result = rollout_cpu.rollout(batch, settings, workers=2)
+    killer.join()
+    assert time.perf_counter() - started > 1.0, "the batch finished before the kill: lengthen it"
+    assert rollout_cpu._pool(2) is not pool
+    _assert_equal(result, reference)

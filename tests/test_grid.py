@@ -98,14 +98,22 @@ def test_coinciding_cells_are_an_input_error():
 
 
 def test_batches_are_fixed_size_and_padded_with_a_real_cell():
-    cells = cells_of(AXES)  # 18 cells
+    cells = cells_of(AXES)  # 18 cells, the controller alternating
     batches = list(grid.batches(cells, fake.PARAMETERS, 8))
     assert [len(b.cells) for b in batches] == [8, 8, 2]
     assert all(len(v) == 8 for b in batches for v in b.arrays.values())
     last = batches[-1]
-    real = grid.to_arrays(cells.iloc[16:], fake.PARAMETERS)
+    real = grid.to_arrays(last.cells, fake.PARAMETERS)
     for name, values in last.arrays.items():
         np.testing.assert_array_equal(values, np.concatenate([real[name], np.repeat(real[name][-1:], 6)]))
     assert last.arrays["controller"].dtype == np.int32
-    assert list(last.arrays["controller"][:2]) == [fake.CONTROLLERS.index(c) for c in cells["controller"].iloc[16:]]
-    assert list(np.concatenate([b.cells["cell_id"] for b in batches])) == list(cells["cell_id"])
+    assert sorted(np.concatenate([b.cells["cell_id"] for b in batches])) == sorted(cells["cell_id"])
+
+
+def test_batches_group_the_cells_of_one_controller():
+    """9 sliding and 9 static cells in batches of 9: one controller a batch, each in grid order."""
+    cells = cells_of(AXES)
+    batches = list(grid.batches(cells, fake.PARAMETERS, 9))
+    assert [set(b.cells["controller"]) for b in batches] == [{"sliding"}, {"static"}]
+    for b in batches:
+        assert list(b.cells["cell_id"]) == [i for i in cells["cell_id"] if i in set(b.cells["cell_id"])]

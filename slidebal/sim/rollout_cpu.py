@@ -133,12 +133,28 @@ def rollout(cells, settings: Settings, p: BipedParams = BipedParams(), workers: 
     if workers <= 1:
         results = [episode_cpu(r, settings, p)[0] for r in rows]
     else:
-        try:
-            results = list(_pool(workers).map(_worker, [(r, settings, p) for r in rows]))
-        except concurrent.futures.process.BrokenProcessPool:
-            _pools.pop(workers).shutdown(wait=False)  # a worker died (killed for memory?): a new pool next time
-            raise
+        results = _in_pool(rows, settings, p, workers)
     return {k: np.array([r[k] for r in results]) for k in episode.METRICS}
+
+
+def _in_pool(rows: list[dict], settings: Settings, p: BipedParams, workers: int, attempts: int = 2) -> list[dict]:
+    """Each row's episode metrics, run on the kept pool of `workers`. Where a worker dies (killed for
+    memory?), the pool is replaced and the episodes that had not finished run again on the new one,
+    up to `attempts` pools in all; the finished ones are kept."""
+    done: dict[int, dict] = {}
+    for _ in range(attempts):
+        pool, futures = _pool(workers), {}
+        try:
+            futures = {pool.submit(_worker, (rows[i], settings, p)): i for i in range(len(rows)) if i not in done}
+            for future in concurrent.futures.as_completed(futures):
+                done[futures[future]] = future.result()
+            return [done[i] for i in range(len(rows))]
+        except concurrent.futures.process.BrokenProcessPool:
+            _pools.pop(workers).shutdown(wait=False)
+            done |= {i: f.result() for f, i in futures.items() if f.done() and f.exception() is None}
+    raise RuntimeError(f"cpu backend: a worker process died in each of {attempts} pools of {workers} "
+                       f"({len(rows) - len(done)} of {len(rows)} episodes unfinished); the system log says "
+                       f"whether it was killed for memory; rerun to resume (stored batches are kept)")
 
 
 def recorded_qps(cells: list[dict], settings: Settings, p: BipedParams = BipedParams()) -> QP:

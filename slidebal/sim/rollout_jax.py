@@ -22,17 +22,27 @@ from mujoco import mjx
 from slidebal import kinematics, model, plant
 from slidebal.errors import InputError
 from slidebal.params import BipedParams
-from slidebal.qp import per_problem, solve_qp_fixed, solve_qp_pallas
+from slidebal.qp import Status, per_problem, solve_qp_fixed, solve_qp_pallas
 from slidebal.sim import episode, observe
 from slidebal.simulator import Settings
 
 
 def _per_problem(solve):
-    """solve (solve_qp_fixed or solve_qp_pallas) as solve(P, q, G, h, lb, ub, warm_x (n,), warm_z (m,))
-    -> Solution of one instance's QP with the controller's options, which under jax.vmap is one
-    call on the whole batch (qp.per_problem)."""
-    def batch(P, q, G, h, lb, ub, warm_x, warm_z):
-        return solve(P, q, G, h, lb, ub, warm_start=(warm_x, warm_z), **episode.FIXED_QP_OPTIONS)
+    """solve (solve_qp_fixed or solve_qp_pallas) as solve(P, q, G, h, lb, ub, warm_x (n,), warm_z (m,),
+    active ()) -> Solution of one instance's QP with the controller's options, which under jax.vmap
+    is one call on the whole batch (qp.per_problem). An instance that is not `active` (a static
+    controller's) needs no QP; a batch with none active skips the solve and returns the warm start,
+    unsolved after 0 iterations (grid.batches gives a sweep's cells of one controller their own
+    batches where it can)."""
+    def batch(P, q, G, h, lb, ub, warm_x, warm_z, active):
+        def solved():
+            return solve(P, q, G, h, lb, ub, warm_start=(warm_x, warm_z), **episode.FIXED_QP_OPTIONS)
+
+        def skipped():
+            zeros = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(solved))
+            return zeros._replace(x=warm_x, z=warm_z, status=jnp.full_like(zeros.status, Status.MAX_ITER))
+
+        return jax.lax.cond(jnp.any(active), solved, skipped)
 
     return per_problem(batch)
 
@@ -82,7 +92,7 @@ def _control_step(mx, ids: observe.Ids, ctx, carry: Carry, t, dt, settings: Sett
     kin, dyn = episode.quantities(ctx, q, qdot)
     here = episode.anchored(ctx, d.qpos)
     pr, qp = episode.prepare(here, kin, dyn, q)
-    sol = SOLVE_BATCH[settings.qp_solver](qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub, *carry.qp_start)
+    sol = SOLVE_BATCH[settings.qp_solver](qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub, *carry.qp_start, ~ctx.use_static)
     tau, state, info = episode.finish(here, pr, qp, sol.x, sol.converged, carry.state, q, qdot, dt)
     for _ in range(settings.control_every):
         d = plant.step(mx, d, tau.astype(d.ctrl.dtype))
