@@ -113,8 +113,8 @@ def execute(
     with plan.store.writing() as store:
         resolved = provenance(plan, command)
         store.write_resolved(resolved)
-        seconds = _store_all(plan, store, results, progress_bar)
-        timing = _timing(len(plan.todo), seconds, sequential=not ray_address)
+        stored = _store_all(plan, store, results, progress_bar)
+        timing = _timing(len(plan.todo), stored, sequential=not ray_address)
         cells = store.consolidate(plan.cells["cell_id"])
         store.write_resolved(resolved | {"timing": timing})
     if timing["compile_s"] is not None:
@@ -152,25 +152,31 @@ def rows(result: Result) -> pd.DataFrame:
     return table.assign(backend=backend)
 
 
-def _store_all(plan: Plan, store: ResultStore, results: Iterable[Result], progress_bar: bool) -> list[float]:
-    """Store each batch as it finishes; returns the seconds [s] between consecutive stored batches."""
-    seconds = []
+def _store_all(plan: Plan, store: ResultStore, results: Iterable[Result], progress_bar: bool) -> list[tuple[float, tuple]]:
+    """Store each batch as it finishes; returns, per stored batch, the seconds [s] since the one
+    before and its choices (the values of its categorical parameters)."""
+    categorical = [p.name for p in plan.simulator.parameters if p.choices and p.name in plan.cells]
+    stored = []
     last = time.perf_counter()
     with progress.bar(len(plan.cells), len(plan.cells) - len(plan.todo), plan.config.name, progress_bar) as shown:
         for result in results:
             store.write_batch(rows(result))
             now = time.perf_counter()
-            seconds.append(now - last)
+            stored.append((now - last, tuple(sorted(set(map(tuple, result[0].cells[categorical].to_numpy()))))))
             last = now
             shown.update(len(result[0].cells))
-    return seconds
+    return stored
 
 
-def _timing(cells: int, seconds: list[float], sequential: bool) -> dict:
+def _timing(cells: int, stored: list[tuple[float, tuple]], sequential: bool) -> dict:
     """cells run, wall time [s], rate [cells/s], and (for sequential batches) the first batch's extra
-    time over the median batch, i.e. compilation [s]."""
+    time over the median later batch, i.e. compilation [s]: over the later batches of the same
+    choices where there are some (a batch of static-controller cells runs faster than one of
+    sliding ones), else over all later ones (then an upper bound)."""
+    seconds = [s for s, _ in stored]
     wall = sum(seconds)
-    compile_s = seconds[0] - statistics.median(seconds[1:]) if sequential and len(seconds) > 1 else None
+    alike = [s for s, choices in stored[1:] if choices == stored[0][1]] or seconds[1:]
+    compile_s = seconds[0] - statistics.median(alike) if sequential and alike else None
     rate = cells / wall if wall > 0 else None
     return {"cells": cells, "batches": len(seconds), "wall_s": wall, "rate": rate, "compile_s": compile_s}
 

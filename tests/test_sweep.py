@@ -171,3 +171,13 @@ def test_resuming_with_other_settings_is_refused(fake_sweep, tmp_path):
     run(fake_sweep, tmp_path / "out", **{"grid.controller": ["static"]})
     with pytest.raises(InputError, match="holds cells of another sweep .settings was"):
         run(fake_sweep, tmp_path / "out", **{"settings.duration": 2.0})
+
+
+def test_compile_time_is_the_first_batch_over_later_batches_of_its_choices():
+    sliding, static = (("sliding",),), (("static",),)
+    stored = [(10.0, sliding), (1.0, static), (3.0, sliding), (1.2, static), (3.4, sliding)]
+    timing = sweep._timing(50, stored, sequential=True)
+    assert timing["compile_s"] == pytest.approx(10.0 - 3.2) and timing["wall_s"] == pytest.approx(18.6)
+    assert sweep._timing(20, [(10.0, sliding), (1.0, static)], sequential=True)["compile_s"] == pytest.approx(9.0)
+    assert sweep._timing(10, [(10.0, sliding)], sequential=True)["compile_s"] is None
+    assert sweep._timing(30, stored[:3], sequential=False)["compile_s"] is None
