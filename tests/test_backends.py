@@ -11,6 +11,7 @@ from slidebal.errors import InputError
 from slidebal.params import BipedParams
 from slidebal.qp import solve_qp_fixed
 from slidebal.qp.random_qp import controller_qps
+from slidebal.sim import bench as sim_bench
 from slidebal.sim import cell, episode, rollout_cpu, rollout_jax
 from slidebal.sim.simulator import BipedSimulator
 from slidebal.simulator import Settings
@@ -103,3 +104,9 @@ def test_the_pallas_qp_solver_is_one_triton_kernel_in_the_loop():
             raise
         pytest.skip("this jaxlib compiles Triton modules while lowering, which needs a GPU")
     assert text.count("__gpu$xla.gpu.triton") == 1
+
+
+@pytest.mark.parametrize("controllers, sliding", [("mixed", 3), ("sliding", 6), ("static", 0)])
+def test_rollout_bench_batches_hold_the_controllers_asked_for(controllers, sliding):
+    chosen = sim_bench._cells(6, controllers)["controller"]
+    assert np.sum(chosen == cell.CONTROLLERS.index("sliding")) == sliding

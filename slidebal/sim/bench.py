@@ -1,7 +1,9 @@
 """`slidebal bench rollout`: closed-loop instance-steps per second of the jax backend.
 
-One record per (batch, dtype): the plant step, controller and QP of B instances over an episode,
-timed after compilation. JSON lines with part, device, batch, dtype, rate (instance-steps/s),
+One record per (batch, dtype, controllers): the plant step, controller and QP of B instances over
+an episode, timed after compilation; `--controllers` mixed (the default: both alternating, so
+every control step solves the QP batch), sliding or static (all one; a static batch skips the QP).
+JSON lines with part, device, batch, dtype, controllers, rate (instance-steps/s),
 compile_s, wall_s, steps, fell_fraction, qp_unsolved_fraction (the share of the sliding
 instances' control steps whose QP was not solved, a fallen instance's remaining steps counted as
 solved) and qp (the solver and options of the controller's QP).
@@ -10,6 +12,7 @@ solved) and qp (the solver and options of the controller's QP).
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 import time
@@ -21,21 +24,26 @@ from slidebal.sim import cell, rollout_jax
 from slidebal.simulator import SETTING_CHOICES, Settings
 
 
-def _cells(batch: int) -> dict[str, np.ndarray]:
-    """A mix of both controllers over a spread of displacements inside and outside the foot."""
+CONTROLLER_MIXES = ("mixed", "sliding", "static")
+
+
+def _cells(batch: int, controllers: str = "mixed") -> dict[str, np.ndarray]:
+    """A spread of displacements inside and outside the foot, with both controllers alternating
+    ("mixed": every control step solves the QP batch) or all of one ("sliding"; "static": the
+    batch skips the QP)."""
     cells = cell.defaults(batch)
     rng = np.random.default_rng(0)
     cells["dx"][:] = rng.uniform(-0.05, 0.25, batch)
     cells["dy"][:] = rng.uniform(-0.08, 0.08, batch)
-    cells["controller"][:] = np.arange(batch) % 2
+    cells["controller"][:] = np.arange(batch) % 2 if controllers == "mixed" else cell.CONTROLLERS.index(controllers)
     return cells
 
 
-def measure(batch: int, dtype: str, duration: float, qp_solver: str = "fixed") -> dict:
+def measure(batch: int, dtype: str, duration: float, qp_solver: str = "fixed", controllers: str = "mixed") -> dict:
     from slidebal.devices import shard
 
     settings = Settings(duration=duration, dtype=dtype, qp_solver=qp_solver)
-    cells = shard(_cells(batch))
+    cells = shard(_cells(batch, controllers))
     t0 = time.perf_counter()
     jax.block_until_ready(rollout_jax.rollout(cells, settings))
     first = time.perf_counter() - t0
@@ -48,7 +56,7 @@ def measure(batch: int, dtype: str, duration: float, qp_solver: str = "fixed") -
     control_steps = int(round(duration / (settings.sim_dt * settings.control_every)))
     unsolved = np.sum(np.asarray(metrics["qp_unsolved"])[sliding]) / max(1, np.sum(sliding) * control_steps)
     return dict(part="rollout", device=jax.devices()[0].device_kind, devices=jax.device_count(), batch=batch,
-                dtype=dtype, steps=steps, rate=batch * steps / wall, compile_s=first - wall, wall_s=wall,
+                dtype=dtype, controllers=controllers, steps=steps, rate=batch * steps / wall, compile_s=first - wall, wall_s=wall,
                 fell_fraction=float(np.mean(np.asarray(metrics["fell"]))), qp_unsolved_fraction=float(unsolved),
                 qp=rollout_jax.qp_call(settings))
 
@@ -60,18 +68,19 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=0.5, help="[s] simulated time per instance")
     ap.add_argument("--qp-solver", default="fixed", choices=SETTING_CHOICES["qp_solver"],
                     help="the controller's batch QP solver (Settings.qp_solver; pallas: a CUDA GPU)")
+    ap.add_argument("--controllers", nargs="+", default=["mixed"], choices=CONTROLLER_MIXES,
+                    help="the batch's controllers: both alternating, or all sliding or all static")
     ap.add_argument("--json", help="append JSON lines here")
     args = ap.parse_args(argv)
-    for dtype in args.dtypes:
-        for batch in args.batches:
-            rec = measure(batch, dtype, args.duration, args.qp_solver)
-            print(f"{rec['device']:>24} B={batch:>7} {dtype}: {rec['rate']:.3e} instance-steps/s "
-                  f"(compile {rec['compile_s']:.1f} s, run {rec['wall_s']:.2f} s, fell {rec['fell_fraction']:.2f}, "
-                  f"QP unsolved {rec['qp_unsolved_fraction']:.3f})",
-                  flush=True)
-            if args.json:
-                with open(args.json, "a") as f:
-                    f.write(json.dumps(rec) + "\n")
+    for dtype, batch, controllers in itertools.product(args.dtypes, args.batches, args.controllers):
+        rec = measure(batch, dtype, args.duration, args.qp_solver, controllers)
+        print(f"{rec['device']:>24} B={batch:>7} {dtype} {controllers}: {rec['rate']:.3e} instance-steps/s "
+              f"(compile {rec['compile_s']:.1f} s, run {rec['wall_s']:.2f} s, fell {rec['fell_fraction']:.2f}, "
+              f"QP unsolved {rec['qp_unsolved_fraction']:.3f})",
+              flush=True)
+        if args.json:
+            with open(args.json, "a") as f:
+                f.write(json.dumps(rec) + "\n")
     return 0
 
 
