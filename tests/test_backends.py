@@ -106,6 +106,30 @@ def test_the_pallas_qp_solver_is_one_triton_kernel_in_the_loop():
     assert text.count("__gpu$xla.gpu.triton") == 1
 
 
+def test_the_qp_skip_holds_on_a_batch_sharded_over_four_devices(run_python):
+    """jax.lax.cond on the whole batch (any member active) with the batch split over 4 host devices,
+    as the jax backend shards a sweep's batch: the same solutions as on one device."""
+    code = """
+import jax, numpy as np
+jax.config.update("jax_enable_x64", True)
+from slidebal import devices
+from slidebal.qp.random_qp import controller_qps
+from slidebal.sim import rollout_jax
+assert devices.device_count() == 4
+qp = controller_qps(np.random.default_rng(9), 8)
+args = [qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub, np.full((8, 12), 0.25), np.ones((8, 29))]
+solve = jax.jit(jax.vmap(rollout_jax.SOLVE_BATCH["fixed"]))
+for active in (np.arange(8) == 5, np.zeros(8, bool)):
+    sharded = list(devices.shard(dict(enumerate(args + [active]))).values())
+    assert len(sharded[0].sharding.device_set) == 4
+    np.testing.assert_allclose(np.asarray(solve(*sharded).x), np.asarray(solve(*args, active).x), rtol=1e-10, atol=1e-10)
+print(int(np.asarray(solve(*sharded).iterations).max()))
+"""
+    result = run_python(code, env={"XLA_FLAGS": "--xla_force_host_platform_device_count=4"})
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split()[-1] == "0"  # the last batch (none active) skipped the solve
+
+
 @pytest.mark.parametrize("controllers, sliding", [("mixed", 3), ("sliding", 6), ("static", 0)])
 def test_rollout_bench_batches_hold_the_controllers_asked_for(controllers, sliding):
     chosen = sim_bench._cells(6, controllers)["controller"]
