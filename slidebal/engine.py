@@ -154,15 +154,14 @@ def rows(result: Result) -> pd.DataFrame:
 
 def _store_all(plan: Plan, store: ResultStore, results: Iterable[Result], progress_bar: bool) -> list[tuple[float, tuple]]:
     """Store each batch as it finishes; returns, per stored batch, the seconds [s] since the one
-    before and its choices (the values of its categorical parameters)."""
-    categorical = [p.name for p in plan.simulator.parameters if p.choices and p.name in plan.cells]
+    before and its choices (grid.Batch.choices)."""
     stored = []
     last = time.perf_counter()
     with progress.bar(len(plan.cells), len(plan.cells) - len(plan.todo), plan.config.name, progress_bar) as shown:
         for result in results:
             store.write_batch(rows(result))
             now = time.perf_counter()
-            stored.append((now - last, tuple(sorted(set(map(tuple, result[0].cells[categorical].to_numpy()))))))
+            stored.append((now - last, result[0].choices))
             last = now
             shown.update(len(result[0].cells))
     return stored

@@ -92,6 +92,7 @@ def round_up(n: int, multiple: int) -> int:
 class Batch:
     cells: pd.DataFrame  # the real cells (n <= size rows), in order
     arrays: dict[str, np.ndarray]  # parameter -> (size,); rows past n repeat the last real cell
+    choices: tuple  # the distinct tuples of its cells' categorical values, sorted
 
 
 def batches(cells: pd.DataFrame, parameters: tuple[Parameter, ...], size: int) -> Iterator[Batch]:
@@ -103,5 +104,6 @@ def batches(cells: pd.DataFrame, parameters: tuple[Parameter, ...], size: int) -
     ordered = cells.sort_values(categorical, kind="stable") if categorical else cells
     for start in range(0, len(ordered), size):
         chunk = ordered.iloc[start : start + size]
-        yield Batch(chunk, pad(to_arrays(chunk, parameters), size))
+        choices = tuple(sorted(set(map(tuple, chunk[categorical].to_numpy()))))
+        yield Batch(chunk, pad(to_arrays(chunk, parameters), size), choices)
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 
-POLYGON_INWARD = (1.0, -1.0, 1.0, -1.0)  # the sign that moves each of (x_min, x_max, y_min, y_max) inward
+_POLYGON_INWARD = (1.0, -1.0, 1.0, -1.0)  # the sign that moves each of (x_min, x_max, y_min, y_max) inward
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,8 +109,8 @@ class BipedParams:
         return tuple((x, y * self.foot_half_width, z) for x, y in
                      [(self.toe, 1), (self.toe, -1), (-self.heel, 1), (-self.heel, -1)])
 
-    def support_polygon(self, margin: float = 0.0) -> tuple[float, float, float, float]:
+    def support_polygon(self, margin=0.0) -> tuple:
         """(x_min, x_max, y_min, y_max) [m] of the stance foot sole, stance ankle at the origin,
-        each edge moved `margin` [m] inward."""
+        each edge moved `margin` [m] inward (a float, or an array: then each edge is one like it)."""
         return tuple(edge + margin * inward for edge, inward in
-                     zip((-self.heel, self.toe, -self.foot_half_width, self.foot_half_width), POLYGON_INWARD))
+                     zip((-self.heel, self.toe, -self.foot_half_width, self.foot_half_width), _POLYGON_INWARD))

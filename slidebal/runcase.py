@@ -166,13 +166,14 @@ def draw(case: Case, tables: dict[str, pd.DataFrame], qpos: dict[str, np.ndarray
          fall_times: dict[str, float]):
     """The panels of every controller, each cut FALL_TAIL after its fall (fall_times: controller ->
     [s], NaN if none); returns (written paths, notes)."""
-    polygon = BipedParams().support_polygon()
+    p = BipedParams()
+    polygon = p.support_polygon()
     paths, notes = [], []
     tables = {c: until_fall(table, fall_times[c]) for c, table in tables.items()}
     for controller, table in tables.items():
         fell = f" (fell at {fall_times[controller]:.3g} s)" if np.isfinite(fall_times[controller]) else ""
         title = f"{case.label}, {controller}{fell}"
-        fri_polygon = BipedParams().support_polygon(case.cell(controller)["polygon_margin"] if controller == "sliding" else 0.0)
+        fri_polygon = p.support_polygon(case.cell(controller)["polygon_margin"] if controller == "sliding" else 0.0)
         paths += [figures.com_fri(table, polygon, title, out / f"{controller}_com_fri.png"),
                   figures.com_acceleration(table, fri_polygon, title, out / f"{controller}_com_acceleration.png"),
                   figures.body_angles(table, title, out / f"{controller}_body_angles.png")]

@@ -16,7 +16,7 @@ from slidebal.controllers.qp_problem import Limits, Weights
 from slidebal.controllers.sliding import SlidingGains
 from slidebal.controllers.static_jacobian import StaticGains
 from slidebal.dynamics import GRAVITY
-from slidebal.params import POLYGON_INWARD, BipedParams
+from slidebal.params import BipedParams
 from slidebal.simulator import Parameter, follow
 
 CONTROLLERS = ("sliding", "static")
@@ -109,7 +109,7 @@ def sliding_gains(cells: Mapping, p: BipedParams, dtype, joint_inertia) -> Slidi
     B = c["dx"].shape
     n = len(p.joints)
     full = lambda x: jnp.broadcast_to(jnp.asarray(x, dtype), B + np.shape(x))  # noqa: E731
-    polygon = jnp.asarray(p.support_polygon(), dtype) + c["polygon_margin"][..., None] * jnp.asarray(POLYGON_INWARD, dtype)  # (B, 4) [m]
+    polygon = jnp.stack(p.support_polygon(jnp.asarray(c["polygon_margin"], dtype)), -1)  # (B, 4) [m]
     limits = Limits(
         torque=full(np.array([j.torque for j in p.joints])),
         q_min=full(np.array([j.range[0] for j in p.joints])), q_max=full(np.array([j.range[1] for j in p.joints])),
