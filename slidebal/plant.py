@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-from mujoco import mjx
 
+from slidebal._mjx_import import mjx
 from slidebal.model import plant_model
 from slidebal.params import BipedParams
 

@@ -23,9 +23,9 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
 
 from slidebal import capi, dynamics, kinematics, model, plant, posture
+from slidebal._mjx_import import mjx
 from slidebal.params import JOINTS, BipedParams
 from slidebal.plants import resolve_backend
 from slidebal.qp import Status, solve_qp

@@ -67,6 +67,14 @@ def test_unknown_plant_exits_2_in_a_real_process(fake_sweep, tmp_path, run_pytho
     assert_clean_failure(result.returncode, result.stderr, "plant: must be one of 'biped' or 'fake' (got 'robot')", out)
 
 
+def test_importing_the_mjx_path_prints_nothing(run_python):
+    """mujoco.mjx prints "Failed to import warp" to stdout where warp is absent; a command's
+    output must not start with that."""
+    result = run_python("import slidebal.sim.rollout_jax, slidebal.validate")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout == ""
+
+
 def test_dry_run_prints_the_plan_and_writes_nothing(fake_sweep, tmp_path, capsys):
     assert main(sweep_args(fake_sweep, tmp_path / "out", "--dry-run")) == 0
     printed = capsys.readouterr().out

@@ -17,9 +17,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import mujoco
-from mujoco import mjx
 
 from slidebal import kinematics, model, plant
+from slidebal._mjx_import import mjx
 from slidebal.errors import InputError
 from slidebal.params import BipedParams
 from slidebal.qp import Status, per_problem, solve_qp_fixed, solve_qp_pallas
