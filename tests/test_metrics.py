@@ -137,3 +137,22 @@ def test_slack_time_is_when_the_com_slack_last_exceeded_the_tolerance(standing):
     assert float(episode.metrics(tally, 0.05, 0.02, 0.002)["slack_time"]) == pytest.approx(0.3)
     fallen = episode.update(tally, ctx, stand._replace(pelvis_z=0.0), _info(), ctx.q0, 0.6, 0.002, 0.02)
     assert np.isnan(float(episode.metrics(fallen, 0.05, 0.02, 0.002)["slack_time"]))
+
+
+def test_com_error_is_read_in_the_setpoints_frame(standing):
+    """The foot has slid by (1, 2) cm and turned by 0.1 rad, and the COM stands at the setpoint as
+    the foot carries it: a cell whose setpoint is fixed to the foot ("foot") sees no error and
+    succeeds; one that holds it in the world ("world") sees the 2.2 cm slide and fails."""
+    ctx, stand = standing
+    yaw, ankle = 0.1, jnp.array([0.01, 0.02])
+    rotation = jnp.array([[jnp.cos(yaw), -jnp.sin(yaw)], [jnp.sin(yaw), jnp.cos(yaw)]])
+    carried = ankle + rotation @ ctx.y_set[:2]
+    moved = stand._replace(com=stand.com.at[:2].set(carried), ankle_xy=ankle,
+                           foot_heading=jnp.array([jnp.cos(yaw), jnp.sin(yaw)]))
+    for setpoint, expected in (("foot", 0.0), ("world", float(jnp.linalg.norm(carried - ctx.y_set[:2])))):
+        here = ctx._replace(com_world=jnp.asarray(setpoint == "world"))
+        tally = episode.update(episode.start_tally(here, moved), here, moved, _info(), ctx.q0, 0.1, 0.002, 0.02)
+        metrics = episode.metrics(tally, 0.05, 0.02, 0.002)
+        assert float(metrics["final_com_error"]) == pytest.approx(expected, abs=1e-9)
+        assert bool(metrics["success"]) == (expected < 0.02)
+    assert expected > 0.02

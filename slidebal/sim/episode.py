@@ -196,7 +196,7 @@ def start_tally(ctx: Context, obs0: Observation) -> Tally:
                  slack_integral=z, torque_integral=z, max_joint_use=z,
                  max_foot_slip=z, max_foot_yaw=z, ankle0=obs0.ankle_xy.astype(dtype),
                  heading0=obs0.foot_heading.astype(dtype), com=com0, com_speed=z,
-                 com_error=jnp.linalg.norm(com0[:2] - ctx.y_set[:2]))
+                 com_error=_com_error(ctx, obs0._replace(com=com0)))
 
 
 def _in_foot_frame(point, obs: Observation):
@@ -205,6 +205,14 @@ def _in_foot_frame(point, obs: Observation):
     u = obs.foot_heading / jnp.linalg.norm(obs.foot_heading)
     r = point - obs.ankle_xy
     return jnp.stack([u[0] * r[0] + u[1] * r[1], u[0] * r[1] - u[1] * r[0]])
+
+
+def _com_error(ctx: Context, obs: Observation):
+    """() [m] the horizontal COM error in the setpoint's own frame: the world's (com_setpoint
+    "world"), or the stance foot's (the paper's welded model, "foot"), wherever the foot has slid
+    or turned, as the controller sees it."""
+    com = jnp.where(ctx.com_world, obs.com[:2], _in_foot_frame(obs.com[:2], obs))
+    return jnp.linalg.norm(com - ctx.y_set[:2])
 
 
 def _yaw_between(u, v):
@@ -219,7 +227,7 @@ def update(tally: Tally, ctx: Context, obs: Observation, info: StepInfo, q, t, d
                         ~jnp.all(jnp.isfinite(obs.com))])  # (5,) bool, in FALL_CAUSES order
     fell_now = jnp.any(causes)
     live = ~tally.fell
-    error = jnp.linalg.norm(obs.com[:2] - ctx.y_set[:2])
+    error = _com_error(ctx, obs)
     speed = jnp.linalg.norm(obs.com[:2] - tally.com[:2]) / dt
     mid, half = 0.5 * (lim.q_max + lim.q_min), 0.5 * (lim.q_max - lim.q_min)
     keep = lambda new, old: jnp.where(live, new, old)  # noqa: E731  freeze after a fall
