@@ -1,8 +1,9 @@
 """`solve_qp_pallas`: solve_qp_fixed with all its iterations in one Pallas kernel (Triton, GPU).
 
-Why. solve_qp_fixed's iteration is elementwise over the batch, yet XLA splits it into some 170
-fusions per iteration that pass the (B,) intermediates (the unrolled Cholesky's entries, the row
-products) through GPU memory, so the iteration is bound by memory traffic. Here one pallas_call
+Why. solve_qp_fixed's iteration is elementwise over the batch, yet XLA splits it into 78
+fusions per iteration (counted on an H200, docs/benchmarks.md) that pass the (B,) intermediates
+(the unrolled Cholesky's entries, the row products) through GPU memory, so the iteration is bound
+by memory traffic. Here one pallas_call
 runs every iteration: the grid is 1-D over blocks of `block` members, one member per GPU thread.
 Each scalar entry of a member's data or iterate is a (block,) vector, loaded from fixed.py's
 batch-last arrays (P_ref[i, j, :]) and kept in registers (at worst spilled to local memory,
