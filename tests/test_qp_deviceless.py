@@ -1,0 +1,50 @@
+"""The HLO reading of slidebal.qp.deviceless (its compiling needs JAX's CUDA plugin: not here)."""
+
+import pytest
+
+from slidebal.qp.deviceless import loop_kernels
+
+# A loop body of two kernels on a batch of 1024 float32 problems, in XLA's optimized-HLO text form:
+# one reads G (29 x 12) and x (12) and writes G x (29); the other only slices row 3 of G.
+HLO = """HloModule jit_solve, is_scheduled=true
+
+%fused_reduce (param_0.1: f32[29,12,1024], param_1.2: f32[12,1024]) -> f32[29,1024] {
+  %param_0.1 = f32[29,12,1024]{2,1,0} parameter(0), metadata={scheduling_name="param_0.1"}
+  %param_1.2 = f32[12,1024]{1,0} parameter(1), metadata={scheduling_name="param_1.2"}
+  %broadcast.3 = f32[29,12,1024]{2,1,0} broadcast(%param_1.2), dimensions={1,2}
+  %multiply.4 = f32[29,12,1024]{2,1,0} multiply(%param_0.1, %broadcast.3)
+  %constant.5 = f32[] constant(0)
+  ROOT %reduce.6 = f32[29,1024]{1,0} reduce(%multiply.4, %constant.5), dimensions={1}, to_apply=%add
+}
+
+%fused_slice (param_0.7: f32[29,12,1024]) -> f32[1,12,1024] {
+  %param_0.7 = f32[29,12,1024]{2,1,0} parameter(0), metadata={scheduling_name="param_0.7"}
+  ROOT %slice.8 = f32[1,12,1024]{2,1,0} slice(%param_0.7), slice={[3:4], [0:12], [0:1024]}
+}
+
+%body.9 (arg_tuple.10: (s32[], f32[29,12,1024], f32[12,1024])) -> (s32[], f32[29,12,1024], f32[12,1024]) {
+  %arg_tuple.10 = (s32[], f32[29,12,1024]{2,1,0}, f32[12,1024]{1,0}) parameter(0)
+  %get-tuple-element.11 = f32[29,12,1024]{2,1,0} get-tuple-element(%arg_tuple.10), index=1
+  %get-tuple-element.12 = f32[12,1024]{1,0} get-tuple-element(%arg_tuple.10), index=2
+  %loop_reduce_fusion = f32[29,1024]{1,0} fusion(%get-tuple-element.11, %get-tuple-element.12), kind=kLoop, calls=%fused_reduce, metadata={op_name="while/body/reduce_sum"}
+  %loop_slice_fusion = f32[1,12,1024]{2,1,0} fusion(%get-tuple-element.11), kind=kLoop, calls=%fused_slice
+  ROOT %tuple.13 = (s32[], f32[29,12,1024]{2,1,0}, f32[12,1024]{1,0}) tuple(%get-tuple-element.11, %get-tuple-element.12)
+}
+
+ENTRY %main.14 (Arg_0.15: f32[29,12,1024], Arg_1.16: f32[12,1024]) -> f32[12,1024] {
+  %tuple.17 = (s32[], f32[29,12,1024]{2,1,0}, f32[12,1024]{1,0}) tuple(%c, %Arg_0.15, %Arg_1.16)
+  %while.18 = (s32[], f32[29,12,1024]{2,1,0}, f32[12,1024]{1,0}) while(%tuple.17), condition=%cond, body=%body.9
+  ROOT %get-tuple-element.19 = f32[12,1024]{1,0} get-tuple-element(%while.18), index=2
+}
+"""
+
+
+def test_loop_kernels_count_results_operands_and_only_the_slices_of_a_sliced_operand():
+    kernels = {k.name: k.bytes for k in loop_kernels(HLO)}
+    batch = 1024 * 4  # [B] one float32 entry of every problem
+    assert kernels == {"loop_reduce_fusion": (29 * 12 + 12 + 29) * batch, "loop_slice_fusion": (12 + 12) * batch}
+
+
+def test_a_module_without_a_loop_is_refused():
+    with pytest.raises(ValueError, match="no while loop"):
+        loop_kernels(HLO.split("%body.9")[0])
