@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from slidebal.qp import unrolled
+
 
 def angles(R):
     """(3, 3) rotation -> (3,) [rad] (roll gamma, pitch beta, yaw alpha)."""
@@ -66,11 +68,11 @@ def phi(e, e_dot):
 
 def rates(e, omega):
     """(3,) e_dot from the angular velocity omega (3,) [rad/s] (eq. 11 inverted)."""
-    return jnp.linalg.solve(rate_matrix(e), omega)
+    return unrolled.inv3(rate_matrix(e)) @ omega
 
 
 def accel_map(e, omega):
     """e_ddot = M @ omega_dot + m (eq. 12 inverted): returns (M (3, 3), m (3,))."""
     E = rate_matrix(e)
-    M = jnp.linalg.inv(E)
+    M = unrolled.inv3(E)
     return M, -M @ phi(e, M @ omega)

@@ -14,6 +14,7 @@ import jax.numpy as jnp
 from slidebal._mjx_import import mjx
 from slidebal.model import plant_model
 from slidebal.params import BipedParams
+from slidebal.qp import unrolled
 
 N_FREE_Q, N_FREE_V = 7, 6  # free joint of the stance foot: qpos (pos 3, quat 4), qvel (lin 3, ang 3)
 # [m] resting penetration of the stance sole's contact spheres under the body's weight (measured
@@ -174,5 +175,5 @@ def controller_joints(qpos, qvel):
     omega = foot @ (qvel[3:6] + jnp.array([qdot[0], 0.0, 0.0]) + rx @ jnp.array([0.0, qdot[1], 0.0]))
     c, s = jnp.cos(yaw), jnp.sin(yaw)
     axes = jnp.array([[0.0, c, -s * jnp.cos(roll_w)], [0.0, s, c * jnp.cos(roll_w)], [1.0, 0.0, jnp.sin(roll_w)]])
-    rates = jnp.linalg.solve(axes, omega)  # (yaw', roll', pitch') rates
+    rates = unrolled.inv3(axes) @ omega  # (yaw', roll', pitch') rates
     return q.at[0].set(roll_w).at[1].set(pitch_w), qdot.at[0].set(rates[1]).at[1].set(rates[2])

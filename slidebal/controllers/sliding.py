@@ -29,6 +29,7 @@ from slidebal.controllers.qp_problem import Limits, Problem, Weights
 from slidebal.dynamics import Dynamics
 from slidebal.kinematics import Kinematics
 from slidebal.outputs import Outputs
+from slidebal.qp import unrolled
 from slidebal.qp.types import QP
 
 
@@ -84,7 +85,7 @@ def finish(pr: Problem, qp: QP, qddot, state: SlidingState, q, qdot, g: SlidingG
     # The correction adds H^-1 tau_fb to the model's accelerations; scale it back (alpha <= 1) where
     # it would push the model's FRI out of the polygon or a torque past its limit, so the QP's
     # constraints hold for what the plant gets. (Applied raw, it rolled the foot within 0.1 s.)
-    tau_fb = tau_fb * qp_problem.feasible_fraction(qp.G, qp.h, qp.lb, qp.ub, qddot, jnp.linalg.solve(pr.dyn.H, tau_fb))
+    tau_fb = tau_fb * qp_problem.feasible_fraction(qp.G, qp.h, qp.lb, qp.ub, qddot, unrolled.solve_spd(pr.dyn.H, tau_fb))
     qdot_nom = state.qdot_nom + dt * qddot
     next_state = SlidingState(q_nom=state.q_nom + dt * qdot_nom, qdot_nom=qdot_nom)
     ycont = pr.out.Psi @ qddot + pr.out.Psi_const

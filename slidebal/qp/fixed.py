@@ -33,7 +33,7 @@ from functools import partial, reduce
 import jax
 import jax.numpy as jnp
 
-from slidebal.qp import ipm
+from slidebal.qp import ipm, unrolled
 from slidebal.qp.scaling import equilibrate
 from slidebal.qp.solver import _dtype
 from slidebal.qp.types import QP, Solution, Status
@@ -60,47 +60,9 @@ def _pad_to_rows(v_G, n):  # (m, B) -> (M, B) zeros on the bound rows
     return jnp.concatenate([v_G, jnp.zeros((2 * n,) + v_G.shape[1:], v_G.dtype)])
 
 
-def _cholesky(H):
-    """Unrolled Cholesky of H (n, n, B), or of nested lists H[i][j] of (B,) vectors (it reads
-    the lower triangle): (L, inverse_diagonal) with L[i][j] (B,) for j < i and
-    inverse_diagonal[j] = 1 / L_jj (B,), all the substitutions need. A non-positive pivot gives
-    NaN, which the caller's finiteness test catches. Here and in _substitute, each entry starts
-    from the data and subtracts one product at a time, as LAPACK does: in float32 that is
-    markedly more accurate than subtracting a separately accumulated sum (measured: 0.3% of
-    random controller QPs stall unconverged the other way, 0.01% this way)."""
-    n = len(H)
-    L = [[None] * i for i in range(n)]
-    inverse_diagonal = [None] * n
-    for j in range(n):
-        inverse_diagonal[j] = 1.0 / jnp.sqrt(_subtract_products(H[j][j], L[j], L[j]))
-        for i in range(j + 1, n):
-            L[i][j] = _subtract_products(H[i][j], L[i], L[j]) * inverse_diagonal[j]
-    return L, inverse_diagonal
-
-
-def _subtract_products(a, u, v):  # a - u[0] v[0] - u[1] v[1] - ... over the shorter list
-    for u_k, v_k in zip(u, v):
-        a = a - u_k * v_k
-    return a
-
-
 def _cho_solve(factor, g):
-    """H^-1 g (n, B) from _cholesky's factor of H."""
-    return jnp.stack(_substitute(factor, g))
-
-
-def _substitute(factor, g):
-    """H^-1 g as a list of n (B,) vectors, g (n, B) or such a list, by unrolled forward and back
-    substitution on _cholesky's factor of H."""
-    L, inverse_diagonal = factor
-    n = len(inverse_diagonal)
-    y = []
-    for i in range(n):  # L y = g
-        y.append(_subtract_products(g[i], L[i], y) * inverse_diagonal[i])
-    x = [None] * n
-    for i in reversed(range(n)):  # L^T x = y
-        x[i] = _subtract_products(y[i], [L[k][i] for k in range(i + 1, n)], x[i + 1:]) * inverse_diagonal[i]
-    return x
+    """H^-1 g (n, B) from unrolled.cholesky's factor of H."""
+    return jnp.stack(unrolled.substitute(factor, g))
 
 
 def _factor(pr: ipm.Problem, W, delta):
@@ -115,7 +77,7 @@ def _factor(pr: ipm.Problem, W, delta):
     H = pr.P + jnp.eye(n, dtype=pr.P.dtype)[:, :, None] * (W[m:m + n] + W[m + n:] + delta)  # (n, n, B)
     for i in range(m):
         H = H + WG[i][:, None] * pr.G[i][None, :]
-    return _cholesky(H)
+    return unrolled.cholesky(H)
 
 
 def _residuals(pr: ipm.Problem, it: ipm.Iterate) -> ipm.Residuals:

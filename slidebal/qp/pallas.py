@@ -39,7 +39,7 @@ import jax.numpy as jnp
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as pltriton
 
-from slidebal.qp import fixed, ipm
+from slidebal.qp import fixed, ipm, unrolled
 from slidebal.qp.types import Solution
 
 # Throughout: a vector is a (block,) array, one entry per member of the block; a list of k vectors
@@ -146,12 +146,12 @@ def _weights(pr: ipm.Problem, it: ipm.Iterate, delta):
 
 
 def _factor(pr: ipm.Problem, W, delta):
-    """fixed._factor: _cholesky of H = P + G^T W_G G + diag(W_lb + W_ub + delta), whose lower
+    """fixed._factor: unrolled.cholesky of H = P + G^T W_G G + diag(W_lb + W_ub + delta), whose lower
     triangle H[j][k], k <= j, sums the rows' products (W_i G_ij) G_ik one at a time, in row order."""
     m, n = pr.G.m, len(pr.q)
     H = [[pr.P[j][k] + (W[m + j] + W[m + n + j] + delta) if k == j else pr.P[j][k] for k in range(j + 1)]
          for j in range(n)]
-    return fixed._cholesky(pr.G.gram(H, W))
+    return unrolled.cholesky(pr.G.gram(H, W))
 
 
 def _direction(pr: ipm.Problem, it: ipm.Iterate, res: ipm.Residuals, factor, W, e, r_c, r_ct) -> ipm.Iterate:
@@ -160,7 +160,7 @@ def _direction(pr: ipm.Problem, it: ipm.Iterate, res: ipm.Residuals, factor, W, 
     Wr = [w * r + e_i * c for w, r, e_i, c in zip(W, res.primal, e, r_c)]
     if it.t is not None:
         Wr = _on_G_rows(lambda a, w_i, c, t, r, w: a - w_i * ((c + t * r) / w), Wr, W, r_ct, it.t, res.elastic, it.w)
-    dx = fixed._substitute(factor, [-a - b for a, b in zip(res.dual, _stack_transpose(pr.G, Wr))])
+    dx = unrolled.substitute(factor, [-a - b for a, b in zip(res.dual, _stack_transpose(pr.G, Wr))])
     C_dx = _stack_apply(pr.G, dx)
     dz = [w * c + a for w, c, a in zip(W, C_dx, Wr)]
     ds = [-r - c for r, c in zip(res.primal, C_dx)]

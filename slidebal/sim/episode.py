@@ -21,6 +21,7 @@ from slidebal import dynamics, fri, kinematics, outputs, plant, posture
 from slidebal.controllers import sliding, static_jacobian
 from slidebal.controllers.qp_problem import Problem
 from slidebal.params import BipedParams
+from slidebal.qp import unrolled
 from slidebal.sim import cell
 
 # The controller's QP solve: elastic, so an infeasible step still gets an answer; the L1 penalty
@@ -134,7 +135,7 @@ def finish(ctx: Context, pr: Problem, qp, qddot, solved, state: sliding.SlidingS
                                          ctx.polygon, ctx.sliding.limits.torque)
     tau = jnp.where(ctx.use_static, tau_static, cmd.tau_plant)
     tau_model = jnp.where(ctx.use_static, tau_static, cmd.tau)
-    qddot_model = jnp.linalg.solve(pr.dyn.H, tau_model - pr.dyn.bias)  # the model's prediction
+    qddot_model = unrolled.solve_spd(pr.dyn.H, tau_model - pr.dyn.bias)  # the model's prediction
     fri_xy, fz = fri.point(fri.affine(pr.kin, ctx.chain.mass, pr.dyn.inertia), qddot_model)
     # The static controller's output accelerations are the model's for its torques (the sliding
     # controller's QP, solved in a mixed batch anyway, is not its).
