@@ -45,7 +45,7 @@ dnn_version_info { major: 9 minor: 7 }
 device_description_str: "NVIDIA H100 80GB HBM3"
 """
 
-H100_BANDWIDTH = 3.35232e12  # [B/s] H100_TARGET's memory_bandwidth
+H100_BANDWIDTH = float(re.search(r"memory_bandwidth: (\d+)", H100_TARGET).group(1))  # [B/s]
 
 _BYTES = {"f64": 8, "f32": 4, "s32": 4, "u32": 4, "pred": 1, "s8": 1, "u8": 1}
 _SHAPE = re.compile(r"\b(f64|f32|s32|u32|pred|s8|u8)\[([0-9,]*)\]")
@@ -129,8 +129,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m slidebal.qp.deviceless", description=__doc__.split("\n\n")[0])
     parser.add_argument("--solver", choices=("fixed", "pallas"), default="fixed")
     parser.add_argument("--batch", type=int, default=262144)
-    parser.add_argument("--n", type=int, default=12, help="variables (the condensed controller QP: 12)")
-    parser.add_argument("--m", type=int, default=29, help="rows of G (the condensed controller QP: 29)")
+    parser.add_argument("--n", type=int, default=12, help="variables (the condensed controller QP's: 12)")
+    parser.add_argument("--m", type=int, default=29,
+                        help="rows of G (the QP benchmark's shape: 29; the controller's own QP has 39)")
     parser.add_argument("--dtype", choices=("float32", "float64"), default="float32")
     parser.add_argument("--top", type=int, default=10, help="kernels to list, by traffic")
     args = parser.parse_args(argv)
