@@ -55,8 +55,8 @@ class Settings:
     # unsolved (metric qp_unsolved; docs/benchmarks.md, "The controller's own QPs, and float32").
     dtype: str = "float64"
     # jax backend: the batch QP solver of each control step, solve_qp_fixed ("fixed", XLA) or
-    # solve_qp_pallas ("pallas", the same iteration as one Triton kernel; a CUDA GPU only; at the
-    # controller's QP shape its kernel takes many minutes to compile: docs/benchmarks.md)
+    # solve_qp_pallas ("pallas", the same iteration as one Triton kernel; a CUDA GPU only:
+    # docs/benchmarks.md)
     qp_solver: str = "fixed"
     seed: int = 0
 

@@ -1,8 +1,6 @@
 """solve_qp_pallas: its kernel run by Pallas's interpreter on the CPU against solve_qp_fixed (the
 same iteration in XLA) and Clarabel, and its lowering to Triton (built here, compiled only on a
-GPU). The interpreted programs compile with XLA's fusion pass off: the kernel is some 9,000
-elementwise operations per iteration, which XLA:CPU's fusion duplicates into hundreds of
-large fusions (minutes and more than 20 GB to compile); without it they compile in about 30 s."""
+GPU)."""
 
 import jax
 import numpy as np
@@ -14,17 +12,16 @@ from slidebal.qp.random_qp import controller_qps, random_qp
 
 pytestmark = pytest.mark.usefixtures("x64")
 
-NO_FUSION = {"xla_disable_hlo_passes": "fusion"}
 # iterations is an argument of every call, so that one program serves every count
 pallas = jax.jit(lambda P, q, G, h, lb, ub, iterations: solve_qp_pallas(
-    P, q, G, h, lb, ub, iterations=iterations, block=32, interpret=True), compiler_options=NO_FUSION)
+    P, q, G, h, lb, ub, iterations=iterations, block=32, interpret=True))
 fixed = jax.jit(lambda P, q, G, h, lb, ub, iterations: solve_qp_fixed(
-    P, q, G, h, lb, ub, iterations=iterations), compiler_options=NO_FUSION)
+    P, q, G, h, lb, ub, iterations=iterations))
 ELASTIC = dict(iterations=25, elastic=True, penalty=1e5)
 elastic_pallas = jax.jit(lambda P, q, G, h, lb, ub, warm: solve_qp_pallas(
-    P, q, G, h, lb, ub, warm_start=warm, block=32, interpret=True, **ELASTIC), compiler_options=NO_FUSION)
+    P, q, G, h, lb, ub, warm_start=warm, block=32, interpret=True, **ELASTIC))
 elastic_fixed = jax.jit(lambda P, q, G, h, lb, ub, warm: solve_qp_fixed(
-    P, q, G, h, lb, ub, warm_start=warm, **ELASTIC), compiler_options=NO_FUSION)
+    P, q, G, h, lb, ub, warm_start=warm, **ELASTIC))
 
 
 def _member(qp, i):

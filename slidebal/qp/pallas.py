@@ -1,355 +1,381 @@
 """`solve_qp_pallas`: solve_qp_fixed with all its iterations in one Pallas kernel (Triton, GPU).
 
-Why. solve_qp_fixed's iteration is elementwise over the batch, yet XLA splits it into 78
-fusions per iteration (counted on an H200, docs/benchmarks.md) that pass the (B,) intermediates
-(the unrolled Cholesky's entries, the row products) through GPU memory, so the iteration is bound
-by memory traffic. Here one pallas_call
-runs every iteration: the grid is 1-D over blocks of `block` members, one member per GPU thread.
-Each scalar entry of a member's data or iterate is a (block,) vector, loaded from fixed.py's
-batch-last arrays (P_ref[i, j, :]) and kept in registers (at worst spilled to local memory,
-which L1 caches); matrices and stacked rows are Python lists of such vectors, so every traced
-operation is elementwise on (block,) vectors, all that Triton lowers well (it has no slicing,
-concatenation or reduction along a short axis of a register tensor). The exception is G: its
-products (G x, G^T v, G^T W G) run in loops over its rows that load one row at a time (_Rows),
-which halves the kernel's code (about 9,300 traced operations per iteration at the controller's
-shape against 18,000 unrolled; 35,000 Triton operations against 45,000, most of the rest
-address arithmetic), for Triton's compile time, at the price of reading G from cache seven
-times per iteration. (The unrolled kernel did not compile and run within 80 s on an H100.)
+Why. solve_qp_fixed's iteration is elementwise over the batch, yet XLA splits it into some 60
+kernels per iteration that pass the batch's intermediates through GPU memory: about 35 KB per
+problem per iteration at the benchmark's shape (counted for an H100 by deviceless.py), so the
+iteration is bound by memory traffic. Here one pallas_call runs every iteration; a program solves
+a block of `block` members, reads its data once, and keeps its iterate on chip.
 
-The iteration is fixed.py's, operation for operation in the same order (its unrolled Cholesky
-and substitutions are called as they are; the products, residuals, weights, directions, step
-lengths and the SOLVED test are restated here on lists), with fixed.py's rule that a member stops
-moving once solved or when a step is non-finite. Everything outside the loop is fixed.py's too:
-equilibration, starting point, classification, unscaling (fixed._solve with this loop). On the
-same inputs both agree to rounding (summation order inside XLA's reductions may differ; on
-the GPU, Triton contracts products and sums into FMAs and divides to within 2 ulp in float32).
-Triton's minimum and maximum ignore a NaN operand where XLA's return it; the finiteness test
-reads every entry of the new iterate and of the direction, so a NaN still stops its member.
+How, for Triton. A program's arrays are tiles with the block as their last axis: a vector of
+k entries per member is a (k, block) tile, a matrix (k, l, block). The small axes are padded to
+powers of 2 (Triton's tiles are), the padded rows absent and the padded variables fixed at 0.
+Triton has no indexing of a register tile, so entry k of a tile is read by a masked sum (`_pick`)
+and written by a select; the loops over rows and columns are lax.fori_loops whose bodies touch
+whole tiles, and G is read a row at a time from its block in memory (G_ref[k], cached) inside
+the loops over its rows. The kernel is then a few hundred tile operations, which Triton compiles
+in seconds (the first form of this kernel, one traced operation per scalar entry, some 35,000
+Triton operations, did not compile in 14 minutes: docs/benchmarks.md).
 
-Scope: problems with at least one row of G, in the plain and the elastic mode (the elastic
-relaxation t of the G rows and its multipliers w are further lists of vectors, with fixed.py's
-arithmetic on them). Float32 and float64 alike.
+The iteration is fixed.py's: the same weights, reduced matrix (P + G^T W_G G + diagonal, G's rows
+added one at a time in order), Cholesky (right-looking: each entry starts from the data and
+loses one product at a time, in fixed.py's order), Mehrotra predictor-corrector, step lengths,
+SOLVED test and the rule that a member stops moving once solved or when a step is non-finite.
+Everything outside the loop is fixed.py's: equilibration, starting point, classification,
+unscaling (fixed._solve with this loop). On the same inputs both agree to rounding (the sums
+over a tile's axis and the back substitution's order may differ from XLA's; on a GPU, Triton
+contracts products and sums into FMAs and divides to within 2 ulp in float32).
+
+Scope: problems with at least one row of G, in the plain and the elastic mode. Float32 and
+float64 alike.
 """
 
 from dataclasses import dataclass
-from functools import partial, reduce
+from functools import partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as pltriton
 
-from slidebal.qp import fixed, ipm, unrolled
+from slidebal.qp import fixed, ipm
 from slidebal.qp.types import Solution
 
-# Throughout: a vector is a (block,) array, one entry per member of the block; a list of k vectors
-# stands for one of fixed.py's (k, B) arrays, a list of lists for (k, l, B). n, m and M = m + 2n as
-# in fixed.py; ipm.Problem, ipm.Iterate and ipm.Residuals hold such lists (A, b, y and equality
-# empty; t, w, elastic and penalty lists of m vectors in the elastic mode, else None).
+# Throughout: n and m as in fixed.py, np and mp their padded sizes, `block` the members of one
+# program. fixed.py's stacked rows C x <= d (M = m + 2n: G's, then -x <= -lb, then x <= ub) are
+# held as _Rows of three tiles; ipm.Problem and ipm.Iterate hold tiles and _Rows (y and the
+# equalities absent: None).
 
 
-def _sum(vectors):  # left to right
-    return reduce(jnp.add, vectors)
+class _Rows(NamedTuple):
+    g: jax.Array  # (mp, block) the rows of G
+    lo: jax.Array  # (np, block) the rows -x <= -lb
+    up: jax.Array  # (np, block) the rows x <= ub
 
 
-def _dot(u, v):  # sum_k u_k v_k
-    return _sum([a * b for a, b in zip(u, v)])
+def _index(size, axis, ndim):  # iota along `axis` of a tile of `ndim` axes, broadcastable
+    shape = [1] * ndim
+    shape[axis] = size
+    return jax.lax.broadcasted_iota(jnp.int32, tuple(shape), axis)
 
 
-def _inf_norm(v):
-    return reduce(jnp.maximum, [jnp.abs(a) for a in v])
+def _pick(tile, k, axis=0):
+    """Entry k (traced) along `axis` of a tile, the axis removed, by a masked sum."""
+    return jnp.sum(jnp.where(_index(tile.shape[axis], axis, tile.ndim) == k, tile, 0.0), axis=axis)
 
 
-def _matvec(P, x):  # P (k, n) lists, x (n,) -> (k,)
-    return [_dot(row, x) for row in P]
+def _put(tile, k, value):  # tile (k, ...) with entry k along axis 0 replaced by value (...)
+    return jnp.where(_index(tile.shape[0], 0, tile.ndim) == k, value[None], tile)
+
+
+def _all_finite(tile):  # (block,) (Triton lowers no logical reduction: a minimum of 0s and 1s)
+    return jnp.min(jnp.isfinite(tile).astype(tile.dtype), axis=tuple(range(tile.ndim - 1))) > 0
+
+
+def _inf_norm(v):  # a tile or _Rows -> (block,)
+    return jax.tree.reduce(jnp.maximum, [jnp.max(jnp.abs(part), axis=0) for part in jax.tree.leaves(v)])
 
 
 @dataclass(frozen=True)
-class _Rows:
-    """A block's G, read one row at a time inside loops over its m rows, so that the kernel's
-    code holds one row's arithmetic instead of m rows' (unrolled, the G products are most of an
-    iteration's operations: module docstring). Vectors with one entry per row pass into and out
-    of those loops through `scratch`, a (m, block) output used as working memory (each thread
-    reads back only its own column)."""
+class _G:
+    """A block's G (mp, np, block) in memory and its real row count m; its products run as loops
+    over the m rows, one row (np, block) read per step."""
 
-    G: object  # ref (m, n, block)
-    scratch: object  # ref (m, block)
+    ref: object
+    m: int
 
-    @property
-    def m(self) -> int:
-        return self.G.shape[0]
+    def apply(self, x):  # G x (mp, block)
+        def body(k, out):
+            return _put(out, k, jnp.sum(self.ref[k] * x, axis=0))
 
-    @property
-    def n(self) -> int:
-        return self.G.shape[1]
+        return jax.lax.fori_loop(0, self.m, body, jnp.zeros((self.ref.shape[0],) + x.shape[1:], x.dtype))
 
-    def row(self, i):  # row i (traced) as n vectors
-        return [self.G[i, j, :] for j in range(self.n)]
+    def transpose(self, v):  # G^T v (np, block), v (mp, block)
+        def body(k, acc):
+            return acc + self.ref[k] * _pick(v, k)[None]
 
-    def put(self, vectors):  # the first m vectors into scratch
-        for i in range(self.m):
-            self.scratch[i, :] = vectors[i]
+        return jax.lax.fori_loop(0, self.m, body, jnp.zeros(self.ref.shape[1:], v.dtype))
 
-    def loop(self, body, carry, start=0):  # body(i, row i, carry) -> carry, over rows start.. in order
-        return jax.lax.fori_loop(start, self.m, lambda i, c: body(i, self.row(i), c), carry)
+    def gram(self, H, w):  # H + G^T diag(w) G, rows added in order, H (np, np, block)
+        def body(k, H):
+            row = self.ref[k]
+            return H + (_pick(w, k) * row)[:, None] * row[None, :]
 
-    def apply(self, x):  # G x, m vectors
-        def body(i, row, carry):
-            self.scratch[i, :] = _dot(row, x)
-            return carry
-
-        self.loop(body, 0)
-        return [self.scratch[i, :] for i in range(self.m)]
-
-    def transpose(self, v):  # G^T v_G, n vectors, from v's first m entries
-        self.put(v)
-        def body(i, row, acc):
-            v_i = self.scratch[i, :]
-            return [a + g * v_i for a, g in zip(acc, row)]
-
-        return self.loop(body, [v[0] * g for g in self.row(0)], start=1)
-
-    def gram(self, H, W):  # H + G^T diag(W_G) G on H's lower triangle H[j][k], k <= j, a row at a time
-        self.put(W)
-
-        def body(i, row, H):
-            w_i = self.scratch[i, :]
-            wg = [w_i * g for g in row]
-            return [[H[j][k] + wg[j] * row[k] for k in range(j + 1)] for j in range(self.n)]
-
-        return self.loop(body, H)
+        return jax.lax.fori_loop(0, self.m, body, H)
 
 
-def _stack_apply(G: _Rows, x):  # C x (M,) = [G x; -x; x]
-    return G.apply(x) + [-a for a in x] + list(x)
+def _stack_apply(G: _G, x) -> _Rows:  # C x
+    return _Rows(G.apply(x), -x, x)
 
 
-def _stack_transpose(G: _Rows, v):  # C^T v (n,) = G^T v_G - v_lb + v_ub
-    m, n = G.m, G.n
-    return [a - v[m + j] + v[m + n + j] for j, a in enumerate(G.transpose(v))]
+def _stack_transpose(G: _G, v: _Rows):  # C^T v (np, block)
+    return G.transpose(v.g) - v.lo + v.up
 
 
-def _on_G_rows(f, v, *rows):
-    """v (M,) with its first m entries (the G rows) replaced by f(v_i, *rows_i); rows (m,) or
-    longer, of which the first m entries are read, m being the shortest's length."""
-    m = min(len(r) for r in rows)
-    return [f(*args) for args in zip(v[:m], *rows)] + v[m:]
+def _cholesky(H, n):
+    """Right-looking Cholesky of the leading n x n block of H (np, np, block): (F, inverse
+    diagonal (np, block)), F's strict lower triangle holding L's (above it, garbage)."""
+    rows = _index(H.shape[0], 0, 2)
+    columns = _index(H.shape[1], 1, 3)
+
+    def body(j, carry):
+        F, inverse_diagonal = carry
+        c = _pick(F, j, axis=1)  # (np, block) column j of what is left of H
+        inverse = 1.0 / jnp.sqrt(_pick(c, j))
+        c = jnp.where(rows > j, c * inverse[None], 0.0)  # L's column j below the diagonal
+        F = jnp.where(columns == j, c[:, None], F - c[:, None] * c[None, :])
+        return F, _put(inverse_diagonal, j, inverse)
+
+    return jax.lax.fori_loop(0, n, body, (H, jnp.zeros(H.shape[1:], H.dtype)))
+
+
+def _substitute(factor, g, n):
+    """H^-1 g (np, block) from _cholesky's factor, by forward then back substitution; the padded
+    entries of the result are 0."""
+    F, inverse_diagonal = factor
+    rows = _index(F.shape[0], 0, 2)
+
+    def forward(j, carry):  # L y = g, a column of L at a time
+        r, y = carry
+        y_j = _pick(r, j) * _pick(inverse_diagonal, j)
+        return r - jnp.where(rows > j, _pick(F, j, axis=1), 0.0) * y_j[None], _put(y, j, y_j)
+
+    _, y = jax.lax.fori_loop(0, n, forward, (g, jnp.zeros_like(g)))
+
+    def back(i, carry):  # L^T x = y, a row of L at a time, from the last
+        r, x = carry
+        j = n - 1 - i
+        x_j = _pick(r, j) * _pick(inverse_diagonal, j)
+        return r - jnp.where(rows < j, _pick(F, j, axis=0), 0.0) * x_j[None], _put(x, j, x_j)
+
+    return jax.lax.fori_loop(0, n, back, (y, jnp.zeros_like(y)))[1]
 
 
 def _weights(pr: ipm.Problem, it: ipm.Iterate, delta):
-    """fixed._weights: (W, e) of (M,)."""
-    denominator = [s + delta * z for s, z in zip(it.s, it.z)]
+    """fixed._weights: (W, e) as _Rows."""
+    denominator = jax.tree.map(lambda s, z: s + delta * z, it.s, it.z)
     if it.t is not None:
-        denominator = _on_G_rows(lambda a, z, t, w: a + z * (t / w), denominator, it.z, it.t, it.w)
-    e = [p / a for p, a in zip(pr.present, denominator)]
-    return [z * e_i for z, e_i in zip(it.z, e)], e
+        denominator = denominator._replace(g=denominator.g + it.z.g * (it.t / it.w))
+    e = jax.tree.map(lambda p, a: p / a, pr.present, denominator)
+    return jax.tree.map(jnp.multiply, it.z, e), e
 
 
-def _factor(pr: ipm.Problem, W, delta):
-    """fixed._factor: unrolled.cholesky of H = P + G^T W_G G + diag(W_lb + W_ub + delta), whose lower
-    triangle H[j][k], k <= j, sums the rows' products (W_i G_ij) G_ik one at a time, in row order."""
-    m, n = pr.G.m, len(pr.q)
-    H = [[pr.P[j][k] + (W[m + j] + W[m + n + j] + delta) if k == j else pr.P[j][k] for k in range(j + 1)]
-         for j in range(n)]
-    return unrolled.cholesky(pr.G.gram(H, W))
+def _factor(pr: ipm.Problem, W: _Rows, delta, n):
+    """fixed._factor: the factor of H = P + G^T W_G G + diag(W_lb + W_ub + delta)."""
+    eye = _index(W.lo.shape[0], 0, 3) == _index(W.lo.shape[0], 1, 3)
+    H = pr.P + jnp.where(eye, (W.lo + W.up + delta)[None], 0.0)
+    return _cholesky(pr.G.gram(H, W.g), n)
 
 
-def _direction(pr: ipm.Problem, it: ipm.Iterate, res: ipm.Residuals, factor, W, e, r_c, r_ct) -> ipm.Iterate:
+def _direction(pr, it, res, factor, W, e, r_c, r_ct, n) -> ipm.Iterate:
     """fixed._direction: the Newton direction for the complementarity targets
-    s z + (z ds + s dz) = s z + r_c (M,) and, elastic, t w + (w dt + t dw) = t w + r_ct (m,)."""
-    Wr = [w * r + e_i * c for w, r, e_i, c in zip(W, res.primal, e, r_c)]
+    s z + (z ds + s dz) = s z + r_c and, elastic, t w + (w dt + t dw) = t w + r_ct."""
+    Wr = jax.tree.map(lambda w, r, e_i, c: w * r + e_i * c, W, res.primal, e, r_c)
     if it.t is not None:
-        Wr = _on_G_rows(lambda a, w_i, c, t, r, w: a - w_i * ((c + t * r) / w), Wr, W, r_ct, it.t, res.elastic, it.w)
-    dx = unrolled.substitute(factor, [-a - b for a, b in zip(res.dual, _stack_transpose(pr.G, Wr))])
+        Wr = Wr._replace(g=Wr.g - W.g * ((r_ct + it.t * res.elastic) / it.w))
+    dx = _substitute(factor, -res.dual - _stack_transpose(pr.G, Wr), n)
     C_dx = _stack_apply(pr.G, dx)
-    dz = [w * c + a for w, c, a in zip(W, C_dx, Wr)]
-    ds = [-r - c for r, c in zip(res.primal, C_dx)]
+    dz = jax.tree.map(lambda w, c, a: w * c + a, W, C_dx, Wr)
+    ds = jax.tree.map(lambda r, c: -r - c, res.primal, C_dx)
     if it.t is None:
-        return ipm.Iterate(dx, [p * a for p, a in zip(pr.present, ds)], dz, [], None, None)
-    dt = [(c + t * r + t * a) / w for c, t, r, a, w in zip(r_ct, it.t, res.elastic, dz, it.w)]
-    dw = [-r - a for r, a in zip(res.elastic, dz)]
-    ds = _on_G_rows(lambda a, b: a + b, ds, dt)
-    return ipm.Iterate(dx, [p * a for p, a in zip(pr.present, ds)], dz, [], dt, dw)
-
-
-def _pair_entries(it: ipm.Iterate):  # every slack and multiplier kept positive, one list
-    return [v for pair in ipm._positive_pairs(it) for part in pair for v in part]
+        return ipm.Iterate(dx, jax.tree.map(jnp.multiply, pr.present, ds), dz, None, None, None)
+    dt = (r_ct + it.t * res.elastic + it.t * dz.g) / it.w
+    dw = -res.elastic - dz.g
+    ds = ds._replace(g=ds.g + dt)
+    return ipm.Iterate(dx, jax.tree.map(jnp.multiply, pr.present, ds), dz, None, dt, dw)
 
 
 def _max_step(it: ipm.Iterate, d: ipm.Iterate):
-    """fixed._max_step: the largest alpha in [0, 1] keeping s + alpha ds and z + alpha dz >= 0."""
+    """fixed._max_step: (block,) the largest alpha in [0, 1] keeping every slack and multiplier
+    of it + alpha d >= 0."""
     def ratio(v, dv):
         negative = dv < 0
-        return jnp.where(negative, -v / jnp.where(negative, dv, -1.0), jnp.inf)
+        return jnp.min(jnp.where(negative, -v / jnp.where(negative, dv, -1.0), jnp.inf), axis=0)
 
-    return jnp.minimum(1.0, reduce(jnp.minimum, [ratio(v, dv) for v, dv in zip(_pair_entries(it), _pair_entries(d))]))
-
-
-def _complementarity(it: ipm.Iterate):  # sum of s z (+ t w)
-    return _sum([_dot(u, v) for u, v in ipm._positive_pairs(it)])
+    ratios = jax.tree.leaves(jax.tree.map(ratio, ipm._positive_pairs(it), ipm._positive_pairs(d)))
+    return jnp.minimum(1.0, jax.tree.reduce(jnp.minimum, ratios))
 
 
-def _mehrotra_step(pr: ipm.Problem, pairs, it: ipm.Iterate, res: ipm.Residuals, delta):
-    """fixed._mehrotra_step: (next iterate, the direction taken)."""
+def _complementarity(it: ipm.Iterate):  # (block,) sum of s z (+ t w)
+    products = [jax.tree.map(jnp.multiply, u, v) for u, v in ipm._positive_pairs(it)]
+    return jax.tree.reduce(jnp.add, [jnp.sum(p, axis=0) for p in jax.tree.leaves(products)])
+
+
+def _mehrotra_step(pr: ipm.Problem, pairs, it: ipm.Iterate, res: ipm.Residuals, delta, real, n):
+    """fixed._mehrotra_step: (next iterate, the direction taken); real (mp, 1) marks G's rows
+    that are not padding (in the elastic mode, the padded rows' t stays 0)."""
     W, e = _weights(pr, it, delta)
-    factor = _factor(pr, W, delta)
+    factor = _factor(pr, W, delta, n)
     mu = _complementarity(it) / pairs
-    tw = None if it.t is None else [t * w for t, w in zip(it.t, it.w)]
-    affine = _direction(pr, it, res, factor, W, e, [-s * z for s, z in zip(it.s, it.z)],
-                        None if tw is None else [-a for a in tw])
+    tw = None if it.t is None else it.t * it.w
+    affine = _direction(pr, it, res, factor, W, e, jax.tree.map(lambda s, z: -s * z, it.s, it.z),
+                        None if tw is None else -tw, n)
     alpha = _max_step(it, affine)
     mu_affine = _complementarity(ipm._axpy(alpha, affine, it)) / pairs
     sigma_mu = jnp.clip(mu_affine / mu, 0.0, 1.0) ** 3 * mu
-    corrected = _direction(pr, it, res, factor, W, e,
-                           [p * (sigma_mu - s * z - ds * dz)
-                            for p, s, z, ds, dz in zip(pr.present, it.s, it.z, affine.s, affine.z)],
-                           None if tw is None else [sigma_mu - a - dt * dw for a, dt, dw in zip(tw, affine.t, affine.w)])
+    corrected = _direction(
+        pr, it, res, factor, W, e,
+        jax.tree.map(lambda p, s, z, ds, dz: p * (sigma_mu - s * z - ds * dz), pr.present, it.s, it.z, affine.s,
+                     affine.z),
+        None if tw is None else real * (sigma_mu - tw - affine.t * affine.w), n)
     alpha = jnp.minimum(1.0, ipm._STEP_TO_BOUNDARY * _max_step(it, corrected))
     return ipm._axpy(alpha, corrected, it), corrected
 
 
-def _step(pr: ipm.Problem, pairs, it: ipm.Iterate, tol, delta, norm_d, norm_q):
+def _step(pr: ipm.Problem, pairs, it: ipm.Iterate, tol, delta, norms, real, n):
     """One iteration of fixed._iterate's loop: (next iterate, whether the member moved to it,
-    the direction computed). The products P x, C x, C^T z serve both the residuals
-    (fixed._residuals) and the SOLVED test (fixed._solved); norm_d, norm_q are |d|_inf, |q|_inf."""
-    Px, Cx, CTz = _matvec(pr.P, it.x), _stack_apply(pr.G, it.x), _stack_transpose(pr.G, it.z)
-    primal = [a + s - d for a, s, d in zip(Cx, it.s, pr.d)]
-    objective = _dot(it.x, [0.5 * a + b for a, b in zip(Px, pr.q)])
-    dual = [a + b + c for a, b, c in zip(Px, pr.q, CTz)]
+    the direction computed). P x, C x and C^T z serve both the residuals (fixed._residuals) and
+    the SOLVED test (fixed._solved); norms (block,) are |d|_inf, |q|_inf and |penalty|_inf."""
+    norm_d, norm_q, norm_penalty = norms
+    Px, Cx, CTz = jnp.sum(pr.P * it.x[None], axis=1), _stack_apply(pr.G, it.x), _stack_transpose(pr.G, it.z)
+    primal = jax.tree.map(lambda a, s, d: a + s - d, Cx, it.s, pr.d)
+    objective = jnp.sum(it.x * (0.5 * Px + pr.q), axis=0)
+    dual = Px + pr.q + CTz
     dual_residual = _inf_norm(dual)
     elastic = None
     if it.t is not None:
-        primal = _on_G_rows(lambda a, t: a - t, primal, it.t)
-        elastic = [z + w - p for z, w, p in zip(it.z, it.w, pr.penalty)]
-        objective = objective + _dot(pr.penalty, it.t)
-        dual_residual = jnp.maximum(dual_residual, _inf_norm(elastic) / (1.0 + _inf_norm(pr.penalty)))
-    res = ipm.Residuals(dual=dual, primal=[p * a for p, a in zip(pr.present, primal)], equality=[], elastic=elastic)
-    primal_scale = 1.0 + jnp.maximum(norm_d, _inf_norm([p * a for p, a in zip(pr.present, Cx)]))
+        primal = primal._replace(g=primal.g - it.t)
+        elastic = it.z.g + it.w - pr.penalty
+        objective = objective + jnp.sum(pr.penalty * it.t, axis=0)
+        dual_residual = jnp.maximum(dual_residual, _inf_norm(elastic) / (1.0 + norm_penalty))
+    res = ipm.Residuals(dual=dual, primal=jax.tree.map(jnp.multiply, pr.present, primal), equality=None,
+                        elastic=elastic)
+    primal_scale = 1.0 + jnp.maximum(norm_d, _inf_norm(jax.tree.map(jnp.multiply, pr.present, Cx)))
     dual_scale = 1.0 + jnp.maximum(jnp.maximum(norm_q, _inf_norm(Px)), _inf_norm(CTz))
     solved = ((_inf_norm(res.primal) <= tol * primal_scale)
               & (dual_residual <= tol * dual_scale)
               & (_complementarity(it) <= tol * (1.0 + jnp.abs(objective))))
-    new, direction = _mehrotra_step(pr, pairs, it, res, delta)
-    finite = reduce(jnp.logical_and, [jnp.isfinite(v) for v in jax.tree.leaves((new, direction))])
+    new, direction = _mehrotra_step(pr, pairs, it, res, delta, real, n)
+    finite = jax.tree.reduce(jnp.logical_and, [_all_finite(v) for v in jax.tree.leaves((new, direction))])
     return new, ~solved & finite, direction
 
 
-def _load(ref):
-    """A block ref (k, ..., block) as nested lists of (block,) vectors, one load per entry."""
-    def entries(index):
-        if len(index) == len(ref.shape) - 1:
-            return ref[index + (slice(None),)]
-        return [entries(index + (i,)) for i in range(ref.shape[len(index)])]
+class _Inputs(NamedTuple):  # one block's inputs (module comment's shapes)
+    P: object  # (np, np, block)
+    q: object  # (np, block)
+    G: object  # (mp, np, block)
+    d: _Rows
+    present: _Rows
+    penalty: object  # (mp, block) or None
+    pairs: object  # (block,)
+    start: ipm.Iterate  # x (np, block), s and z _Rows, t and w (mp, block) or None
+    iterations: object  # (1,) int32
+    tol: object  # (1,)
+    delta: object  # (1,)
 
-    return entries(())
+
+class _Outputs(NamedTuple):
+    last: ipm.Iterate  # x, s, z (and t, w)
+    taken: object  # (block,) int32
+    dx: object  # (np, block) the last direction's x
+    dz: _Rows  # and z
 
 
-def _kernel(elastic, *refs):
-    """One block of `block` members. Inputs: P (n, n, block), q (n, block), G (m, n, block), d
-    and present (M, block), pairs (block,) (ipm._pair_count), the start x (n, block), s and z
-    (M, block), if `elastic` (static) the penalty (m, block) and the start t and w (m, block),
-    then iterations (int32), tol, delta, each (1,). Outputs: the last iterate's x, s, z (and t,
-    w), the steps taken (block,) int32, the last direction's x and z, and _Rows's scratch (m, block).
+def _kernel(treedef, n, m, *refs):
+    """One block: the iterations from the start iterate, every direction stored to dx, dz as it
+    is computed (zeros before the first, as fixed._iterate starts from), which keeps it out of
+    the loop's carry."""
+    inputs, outputs = jax.tree.unflatten(treedef, refs)
+    load = partial(jax.tree.map, lambda ref: ref[...])
+    pr = ipm.Problem(P=inputs.P[...], q=inputs.q[...], G=_G(inputs.G, m), d=load(inputs.d),
+                     present=load(inputs.present), A=None, b=None,
+                     penalty=None if inputs.penalty is None else inputs.penalty[...])
+    real = (_index(inputs.G.shape[0], 0, 2) < m).astype(pr.q.dtype)
+    norms = (_inf_norm(pr.d), _inf_norm(pr.q), 0.0 if pr.penalty is None else _inf_norm(real * pr.penalty))
+    pairs, tol, delta = inputs.pairs[...], inputs.tol[0], inputs.delta[0]
 
-    The loop carries the iterate and the steps taken. The problem data are loaded in the loop
-    body, where they are used, rather than held in registers across iterations; the direction,
-    which the loop never reads back, is stored to dx_out, dz_out in every iteration (zeros
-    before the first, as fixed._iterate starts from) instead of occupying registers in the carry."""
-    refs = list(refs)
-    P_ref, q_ref, G_ref, d_ref, present_ref, pairs_ref, x_ref, s_ref, z_ref = [refs.pop(0) for _ in range(9)]
-    penalty_ref, t_ref, w_ref = [refs.pop(0) for _ in range(3)] if elastic else (None, None, None)
-    iterations_ref, tol_ref, delta_ref, x_out, s_out, z_out = [refs.pop(0) for _ in range(6)]
-    t_out, w_out = [refs.pop(0) for _ in range(2)] if elastic else (None, None)
-    taken_out, dx_out, dz_out, scratch = refs
-    tol, delta = tol_ref[0], delta_ref[0]
-    norm_d, norm_q = _inf_norm(_load(d_ref)), _inf_norm(_load(q_ref))
-    pairs = pairs_ref[:]
-
-    def store(ref, vectors):
-        for i, v in enumerate(vectors):
-            ref[i, :] = v
+    def store(refs, values):
+        for ref, value in zip(jax.tree.leaves(refs), jax.tree.leaves(values)):
+            ref[...] = value
 
     def iteration(_, carry):
         it, taken = carry
-        pr = ipm.Problem(P=_load(P_ref), q=_load(q_ref), G=_Rows(G_ref, scratch), d=_load(d_ref),
-                         present=_load(present_ref), A=[], b=[], penalty=_load(penalty_ref) if elastic else None)
-        new, move, direction = _step(pr, pairs, it, tol, delta, norm_d, norm_q)
-        store(dx_out, direction.x)
-        store(dz_out, direction.z)
+        new, move, direction = _step(pr, pairs, it, tol, delta, norms, real, n)
+        store((outputs.dx, outputs.dz), (direction.x, direction.z))
         return jax.tree.map(lambda a, b: jnp.where(move, a, b), new, it), taken + move
 
-    start = ipm.Iterate(_load(x_ref), _load(s_ref), _load(z_ref), [],
-                        _load(t_ref) if elastic else None, _load(w_ref) if elastic else None)
-    zeros = jnp.zeros_like(pairs)
-    store(dx_out, [zeros] * len(start.x))
-    store(dz_out, [zeros] * len(start.z))
-    it, taken = jax.lax.fori_loop(0, iterations_ref[0], iteration, (start, jnp.zeros(pairs.shape, jnp.int32)))
-    for ref, vectors in zip((x_out, s_out, z_out, t_out, w_out), (it.x, it.s, it.z, it.t, it.w)):
-        if ref is not None:
-            store(ref, vectors)
-    taken_out[:] = taken
+    start = load(inputs.start)
+    store((outputs.dx, outputs.dz), jax.tree.map(jnp.zeros_like, (start.x, start.z)))
+    it, taken = jax.lax.fori_loop(0, inputs.iterations[0], iteration,
+                                  (start, jnp.zeros(pairs.shape, jnp.int32)))
+    store((outputs.last, outputs.taken), (it, taken))
 
 
-def _batch_block_spec(shape, block):  # (..., B) arrays in blocks (..., block) along the last axis
-    leading = (0,) * (len(shape) - 1)
-    return pl.BlockSpec(shape[:-1] + (block,), lambda b: leading + (b,))
+def _power_of_2(k):
+    return 1 << max(0, k - 1).bit_length()
 
 
 @dataclass(frozen=True)
 class _PallasLoop:
     """fixed._iterate's signature and return, run as one pallas_call over blocks of `block`
-    members (the batch padded to a multiple of it with copies of its last member). Frozen, so
-    that fixed._solve_batch's jit, to which it is static, caches on (block, interpret)."""
+    members (the batch padded to a multiple of it with copies of its last member, the small axes
+    to powers of 2). Frozen, so that fixed._solve_batch's jit, to which it is static, caches on
+    (block, interpret)."""
 
     block: int
     interpret: bool
 
     def __call__(self, pr: ipm.Problem, pairs, start: ipm.Iterate, iterations, tol, delta):
-        (n, m, M), B = (pr.q.shape[0], pr.G.shape[0], pr.d.shape[0]), pairs.shape[0]
-        padded = B + (-B % self.block)
+        (m, n), B = pr.G.shape[:2], pairs.shape[0]
+        mp, np_, padded = _power_of_2(m), _power_of_2(n), B + (-B % self.block)
+
+        def pad(a, *sizes, value=0.0):  # small axes to `sizes` with `value`, the batch with its last member
+            a = jnp.pad(a, [(0, 0)] * (a.ndim - 1) + [(0, padded - B)], mode="edge")
+            return jnp.pad(a, [(0, s - k) for s, k in zip(sizes, a.shape)] + [(0, 0)], constant_values=value)
+
+        def rows(v, absent):  # a stacked (M, B) array as padded _Rows
+            return _Rows(pad(v[:m], mp, value=absent), pad(v[m:m + n], np_, value=absent),
+                         pad(v[m + n:], np_, value=absent))
+
         elastic = start.t is not None
+        start = ipm.Iterate(pad(start.x, np_), rows(start.s, 1.0), rows(start.z, 0.0), None,
+                            pad(start.t, mp) if elastic else None, pad(start.w, mp, value=1.0) if elastic else None)
+        inputs = _Inputs(P=pad(pr.P, np_, np_), q=pad(pr.q, np_), G=pad(pr.G, mp, np_), d=rows(pr.d, 0.0),
+                         present=rows(pr.present, 0.0), penalty=pad(pr.penalty, mp, value=1.0) if elastic else None,
+                         pairs=pad(pairs), start=start, iterations=jnp.reshape(iterations, (1,)),
+                         tol=jnp.reshape(tol, (1,)), delta=jnp.reshape(delta, (1,)))
+        like = partial(jax.tree.map, lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype))
+        out_shape = _Outputs(last=like(start), taken=jax.ShapeDtypeStruct((padded,), jnp.int32), dx=like(start.x),
+                             dz=like(start.z))
 
-        def pad(a):
-            return jnp.pad(a, [(0, 0)] * (a.ndim - 1) + [(0, padded - B)], mode="edge")
+        def spec(a):  # (..., padded) arrays in blocks (..., block) along the last axis; (1,) whole
+            if a.shape == (1,):
+                return pl.BlockSpec((1,), lambda b: (0,))
+            leading = (0,) * (a.ndim - 1)
+            return pl.BlockSpec(a.shape[:-1] + (self.block,), lambda b: leading + (b,))
 
-        batched = (pr.P, pr.q, pr.G, pr.d, pr.present, pairs, start.x, start.s, start.z)
-        batched = [pad(a) for a in batched + ((pr.penalty, start.t, start.w) if elastic else ())]
-        scalars = [jnp.reshape(v, (1,)) for v in (iterations, tol, delta)]
-        dtype = pr.q.dtype
-        iterate_shapes = ((n, padded), (M, padded), (M, padded)) + ((m, padded),) * (2 if elastic else 0)
-        out_shape = [jax.ShapeDtypeStruct(shape, dtype) for shape in iterate_shapes]
-        out_shape += [jax.ShapeDtypeStruct((padded,), jnp.int32)]
-        out_shape += [jax.ShapeDtypeStruct(shape, dtype) for shape in ((n, padded), (M, padded), (m, padded))]
+        flat_in, flat_out = jax.tree.leaves(inputs), jax.tree.leaves(out_shape)
+        treedef = jax.tree.structure((inputs, out_shape))
         outputs = pl.pallas_call(
-            partial(_kernel, elastic), grid=(padded // self.block,), out_shape=out_shape,
-            in_specs=[_batch_block_spec(a.shape, self.block) for a in batched]
-            + [pl.BlockSpec((1,), lambda b: (0,))] * len(scalars),
-            out_specs=[_batch_block_spec(o.shape, self.block) for o in out_shape],
-            # one member per thread (up to 32 warps); no dot products to pipeline
-            compiler_params=pltriton.CompilerParams(num_warps=min(32, max(1, self.block // 32)), num_stages=1),
+            partial(_kernel, treedef, n, m), grid=(padded // self.block,), out_shape=flat_out,
+            in_specs=[spec(a) for a in flat_in], out_specs=[spec(o) for o in flat_out],
+            compiler_params=pltriton.CompilerParams(num_warps=4, num_stages=1),
             interpret=self.interpret,
-        )(*batched, *scalars)
-        outputs = [a[..., :B] for a in outputs]
-        x, s, z = outputs[:3]
-        t, w = outputs[3:5] if elastic else (None, None)
-        taken, dx, dz = outputs[-4:-1]  # the last is _Rows's scratch
-        return ipm.Iterate(x, s, z, start.y, t, w), taken, dx, dz
+        )(*flat_in)
+        out = jax.tree.unflatten(jax.tree.structure(out_shape), outputs)
+
+        def unpad(v, k):
+            return v[:k, :B]
+
+        def stacked(v: _Rows):
+            return jnp.concatenate([unpad(v.g, m), unpad(v.lo, n), unpad(v.up, n)])
+
+        last = out.last
+        it = ipm.Iterate(unpad(last.x, n), stacked(last.s), stacked(last.z), pr.b,
+                         unpad(last.t, m) if elastic else None, unpad(last.w, m) if elastic else None)
+        return it, out.taken[:B], unpad(out.dx, n), stacked(out.dz)
 
 
 def solve_qp_pallas(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None, regularization=None,
-                    elastic=False, penalty=1e4, warm_start=None, ruiz_passes=None, scale_cost=None, block=128,
+                    elastic=False, penalty=1e4, warm_start=None, ruiz_passes=None, scale_cost=None, block=32,
                     interpret=False) -> Solution:
     """solve_qp_fixed (same arguments, options, semantics and Solution; the batch axis leads
     every argument: P (B, n, n), q (B, n), G (B, m, n) with m >= 1, h (B, m), lb and ub (B, n))
     with its iterations in one Pallas Triton kernel (module docstring), for a CUDA GPU.
 
-    block: members per program, a power of 2 (one per thread: block / 32 warps, at most 32); the
-    batch is padded to a multiple of it. interpret: run the kernel in Pallas's HLO interpreter
-    instead, on any backend (for tests on the CPU). Compile that program with XLA's fusion pass
-    off, compiler_options={"xla_disable_hlo_passes": "fusion"} on the outermost jax.jit: XLA:CPU's
-    fusion duplicates the unrolled kernel into hundreds of large fusions (minutes and more than
-    20 GB to compile at the controller shape), without it it compiles in about 30 s. Jit-able
-    with elastic, ruiz_passes, scale_cost, block and interpret static.
+    block: members per program (4 warps), a power of 2; the batch is padded to a multiple of it.
+    interpret: run the kernel in Pallas's HLO interpreter instead, on any backend (for tests on
+    the CPU). Jit-able with elastic, ruiz_passes, scale_cost, block and interpret static.
     """
     if block < 1 or block & (block - 1):
         raise ValueError(f"block must be a power of 2, got {block}")

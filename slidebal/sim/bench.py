@@ -67,7 +67,7 @@ def main(argv=None) -> int:
     ap.add_argument("--dtypes", nargs="+", default=["float32"], choices=["float32", "float64"])
     ap.add_argument("--duration", type=float, default=0.5, help="[s] simulated time per instance")
     ap.add_argument("--qp-solver", default="fixed", choices=SETTING_CHOICES["qp_solver"],
-                    help="the controller's batch QP solver (Settings.qp_solver; pallas: a CUDA GPU, and many minutes to compile)")
+                    help="the controller's batch QP solver (Settings.qp_solver; pallas: a CUDA GPU)")
     ap.add_argument("--controllers", nargs="+", default=["mixed"], choices=CONTROLLER_MIXES,
                     help="the batch's controllers: both alternating, or all sliding or all static")
     ap.add_argument("--json", help="append JSON lines here")
