@@ -40,8 +40,7 @@ def test_a_run_cut_short_keeps_the_records_it_measured(tmp_path, monkeypatch):
 
 def test_episode_problems_are_the_controllers_own_qps_with_its_options(monkeypatch):
     """--problems episode: the recorded QPs of cpu episodes, repeated in order to fill the batch,
-    solved with episode.QP_OPTIONS (elastic, unscaled); pallas is refused (elastic mode runs
-    solve_qp_fixed's loop there)."""
+    solved with episode.QP_OPTIONS (elastic, unscaled)."""
     from slidebal.sim import episode
 
     monkeypatch.setattr(bench, "EPISODE_SECONDS", 0.02)  # 10 control steps per case
@@ -53,5 +52,3 @@ def test_episode_problems_are_the_controllers_own_qps_with_its_options(monkeypat
                           "--reference-count", "2"])
     assert [r["problems"] for r in records] == ["episode", "episode"]
     assert records[0]["options"] == episode.QP_OPTIONS and records[0]["converged_fraction"] == 1.0
-    with pytest.raises(SystemExit):
-        bench.main(["--problems", "episode", "--solver", "pallas"])

@@ -2,6 +2,8 @@
 same iteration in XLA) and Clarabel, and its lowering to Triton (built here, compiled only on a
 GPU)."""
 
+from functools import partial
+
 import jax
 import numpy as np
 import pytest
@@ -136,6 +138,21 @@ def test_elastic_mode_agrees_with_solve_qp_fixed(problems):
         assert abs(f - f_hard) <= 1e-6 * max(1.0, abs(f_hard)), (i, f, f_hard)
     violation = np.max(np.einsum("bij,bj->bi", infeasible.G, relaxed[1].x) - infeasible.h, axis=1)
     assert np.all(violation[np.isfinite(problems.h[:, 0])] > 1e-3)  # the relaxation breaks a row
+
+
+def test_the_controllers_own_qps_agree_with_solve_qp_fixed(monkeypatch):
+    """The QPs the sliding controller builds in cpu episodes of the three paper cases (39 rows of
+    G, padded to 64 in the kernel), with the controller's options (elastic, unscaled, 20
+    iterations): the kernel's statuses, iteration counts and x are solve_qp_fixed's."""
+    monkeypatch.setattr(bench, "EPISODE_SECONDS", 0.02)  # 10 control steps per case
+    qp, options = bench.episode_qps(), bench.controller_options("pallas")
+    assert qp.G.shape[1:] == (39, 12)
+    solve = {name: jax.jit(lambda qp, solver=solver: solver(*_args(qp), **options))
+             for name, solver in (("fixed", solve_qp_fixed),
+                                  ("pallas", partial(solve_qp_pallas, block=32, interpret=True)))}
+    a, b = _numpy(solve["pallas"](qp)), _numpy(solve["fixed"](qp))
+    assert np.mean(b.status == Status.SOLVED) > 0.9
+    _assert_same(a, b, 1e-6)
 
 
 def test_rejects_what_the_kernel_cannot_run(problems):

@@ -167,9 +167,6 @@ def main(argv=None) -> list[dict]:
         parser.error("--max-iter applies to --solver ipm, --iterations to --solver fixed and pallas")
     if args.block is not None and args.solver != "pallas":
         parser.error("--block applies to --solver pallas")
-    if args.problems == "episode" and args.solver == "pallas":
-        parser.error("--problems episode solves in elastic mode, which solve_qp_pallas runs in solve_qp_fixed's "
-                     "loop: use --solver fixed")
     given = ({"max_iter": args.max_iter} if args.solver == "ipm"
              else {"iterations": args.iterations, "block": args.block})
     options = {name: value for name, value in given.items() if value is not None}
