@@ -2,8 +2,6 @@
 same iteration in XLA) and Clarabel, and its lowering to Triton (built here, compiled only on a
 GPU)."""
 
-from functools import partial
-
 import jax
 import numpy as np
 import pytest
@@ -147,10 +145,9 @@ def test_the_controllers_own_qps_agree_with_solve_qp_fixed(monkeypatch):
     monkeypatch.setattr(bench, "EPISODE_SECONDS", 0.02)  # 10 control steps per case
     qp, options = bench.episode_qps(), bench.controller_options("pallas")
     assert qp.G.shape[1:] == (39, 12)
-    solve = {name: jax.jit(lambda qp, solver=solver: solver(*_args(qp), **options))
-             for name, solver in (("fixed", solve_qp_fixed),
-                                  ("pallas", partial(solve_qp_pallas, block=32, interpret=True)))}
-    a, b = _numpy(solve["pallas"](qp)), _numpy(solve["fixed"](qp))
+    kernel = jax.jit(lambda qp: solve_qp_pallas(*_args(qp), block=32, interpret=True, **options))
+    reference = jax.jit(lambda qp: solve_qp_fixed(*_args(qp), **options))
+    a, b = _numpy(kernel(qp)), _numpy(reference(qp))
     assert np.mean(b.status == Status.SOLVED) > 0.9
     _assert_same(a, b, 1e-6)
 
