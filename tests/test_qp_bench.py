@@ -52,3 +52,10 @@ def test_episode_problems_are_the_controllers_own_qps_with_its_options(monkeypat
                           "--reference-count", "2"])
     assert [r["problems"] for r in records] == ["episode", "episode"]
     assert records[0]["options"] == episode.QP_OPTIONS and records[0]["converged_fraction"] == 1.0
+
+
+@pytest.mark.parametrize("flag", ["--block", "--warps"])
+def test_the_kernel_layout_flags_are_refused_for_other_solvers(flag, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        bench.main(["--solver", "fixed", flag, "4"])
+    assert exit_.value.code == 2 and "apply to --solver pallas" in capsys.readouterr().err

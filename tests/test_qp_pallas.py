@@ -155,6 +155,8 @@ def test_the_controllers_own_qps_agree_with_solve_qp_fixed(monkeypatch):
 def test_rejects_what_the_kernel_cannot_run(problems):
     with pytest.raises(ValueError, match="power of 2"):
         solve_qp_pallas(*_args(problems), block=48, interpret=True)
+    with pytest.raises(ValueError, match="warps must be a power of 2"):
+        solve_qp_pallas(*_args(problems), warps=3, interpret=True)
     with pytest.raises(ValueError, match="row of G"):
         solve_qp_pallas(problems.P, problems.q, problems.G[:, :0], problems.h[:, :0], problems.lb, problems.ub)
 
@@ -178,15 +180,18 @@ ON_GPU = pytest.mark.skipif(jax.default_backend() != "gpu", reason="the kernel i
 
 
 @ON_GPU
-@pytest.mark.parametrize("dtype, options", [("float32", {}), ("float64", {}), ("float32", ELASTIC)])
+@pytest.mark.parametrize("dtype, options", [("float32", {}), ("float64", {}), ("float32", ELASTIC),
+                                            ("float32", {"block": 32, "warps": 1})])
 def test_the_compiled_kernel_agrees_with_solve_qp_fixed_on_the_gpu(dtype, options):
     """Triton's arithmetic (FMA contraction, float32 division within 2 ulp) against XLA's on the
     same GPU: the same statuses on nearly every member and, where both solved, the same
     objective (1e-4 relative in float32, 1e-6 in float64, the solver's own test tolerances)."""
     qp = controller_qps(np.random.default_rng(4), 5000, dtype)
     with jax.default_device(jax.devices("gpu")[0]):
-        a = _numpy(jax.jit(lambda qp: solve_qp_pallas(*_args(qp), block=128, **options))(qp))
-        b = _numpy(jax.jit(lambda qp: solve_qp_fixed(*_args(qp), **options))(qp))
+        layout = {"block": 128, **options}
+        solver = {k: v for k, v in options.items() if k not in ("block", "warps")}
+        a = _numpy(jax.jit(lambda qp: solve_qp_pallas(*_args(qp), **layout))(qp))
+        b = _numpy(jax.jit(lambda qp: solve_qp_fixed(*_args(qp), **solver))(qp))
     both = (a.status == Status.SOLVED) & (b.status == Status.SOLVED)
     assert np.mean(a.status == b.status) > 0.999 and np.mean(both) > 0.99
     tol = 1e-4 if dtype == "float32" else 1e-6

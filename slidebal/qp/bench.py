@@ -158,6 +158,8 @@ def main(argv=None) -> list[dict]:
                         help="solve_qp_fixed's and solve_qp_pallas's iterations (default: theirs)")
     parser.add_argument("--block", type=int, default=None,
                         help="solve_qp_pallas's members per program (default: its own)")
+    parser.add_argument("--warps", type=int, default=None,
+                        help="solve_qp_pallas's warps per program (default: its own)")
     parser.add_argument("--problems", choices=["random", "episode"], default="random",
                         help="random QPs of the controller's shape, or the controller's own from cpu episodes")
     parser.add_argument("--seed", type=int, default=0)
@@ -165,10 +167,10 @@ def main(argv=None) -> list[dict]:
     args = parser.parse_args(argv)
     if (args.iterations if args.solver == "ipm" else args.max_iter) is not None:
         parser.error("--max-iter applies to --solver ipm, --iterations to --solver fixed and pallas")
-    if args.block is not None and args.solver != "pallas":
-        parser.error("--block applies to --solver pallas")
+    if (args.block, args.warps) != (None, None) and args.solver != "pallas":
+        parser.error("--block and --warps apply to --solver pallas")
     given = ({"max_iter": args.max_iter} if args.solver == "ipm"
-             else {"iterations": args.iterations, "block": args.block})
+             else {"iterations": args.iterations, "block": args.block, "warps": args.warps})
     options = {name: value for name, value in given.items() if value is not None}
     records = []
     for record in iter_bench(args.batches, args.dtypes, args.repeats, args.reference_count, args.seed,

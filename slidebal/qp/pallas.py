@@ -308,11 +308,12 @@ def _power_of_2(k):
 @dataclass(frozen=True)
 class _PallasLoop:
     """fixed._iterate's signature and return, run as one pallas_call over blocks of `block`
-    members (the batch padded to a multiple of it with copies of its last member, the small axes
-    to powers of 2). Frozen, so that fixed._solve_batch's jit, to which it is static, caches on
-    (block, interpret)."""
+    members and `warps` warps (the batch padded to a multiple of it with copies of its last member,
+    the small axes to powers of 2). Frozen, so that fixed._solve_batch's jit, to which it is
+    static, caches on (block, warps, interpret)."""
 
     block: int
+    warps: int
     interpret: bool
 
     def __call__(self, pr: ipm.Problem, pairs, start: ipm.Iterate, iterations, tol, delta):
@@ -349,7 +350,7 @@ class _PallasLoop:
         outputs = pl.pallas_call(
             partial(_kernel, treedef, n, m), grid=(padded // self.block,), out_shape=flat_out,
             in_specs=[spec(a) for a in flat_in], out_specs=[spec(o) for o in flat_out],
-            compiler_params=pltriton.CompilerParams(num_warps=4, num_stages=1),
+            compiler_params=pltriton.CompilerParams(num_warps=self.warps, num_stages=1),
             interpret=self.interpret,
         )(*flat_in)
         out = jax.tree.unflatten(jax.tree.structure(out_shape), outputs)
@@ -368,18 +369,21 @@ class _PallasLoop:
 
 def solve_qp_pallas(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None, regularization=None,
                     elastic=False, penalty=1e4, warm_start=None, ruiz_passes=None, scale_cost=None, block=32,
-                    interpret=False) -> Solution:
+                    warps=4, interpret=False) -> Solution:
     """solve_qp_fixed (same arguments, options, semantics and Solution; the batch axis leads
     every argument: P (B, n, n), q (B, n), G (B, m, n) with m >= 1, h (B, m), lb and ub (B, n))
     with its iterations in one Pallas Triton kernel (module docstring), for a CUDA GPU.
 
-    block: members per program (4 warps), a power of 2; the batch is padded to a multiple of it.
+    block: members per program, a power of 2; the batch is padded to a multiple of it.
+    warps: a program's warps of 32 threads (Triton's num_warps), a power of 2; Triton spreads a
+    block's tiles over them (block 32 with 1 warp: a thread a member).
     interpret: run the kernel in Pallas's HLO interpreter instead, on any backend (for tests on
-    the CPU). Jit-able with elastic, ruiz_passes, scale_cost, block and interpret static.
+    the CPU). Jit-able with elastic, ruiz_passes, scale_cost, block, warps and interpret static.
     """
-    if block < 1 or block & (block - 1):
-        raise ValueError(f"block must be a power of 2, got {block}")
+    for name, value in (("block", block), ("warps", warps)):
+        if value < 1 or value & (value - 1):
+            raise ValueError(f"{name} must be a power of 2, got {value}")
     if jnp.shape(G)[-2] == 0:
         raise ValueError("solve_qp_pallas needs at least one row of G")
-    return fixed._solve(_PallasLoop(block, interpret), P, q, G, h, lb, ub, iterations, tol, tol_inf, regularization,
+    return fixed._solve(_PallasLoop(block, warps, interpret), P, q, G, h, lb, ub, iterations, tol, tol_inf, regularization,
                         elastic, penalty, warm_start, ruiz_passes, scale_cost)
