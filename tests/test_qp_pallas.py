@@ -180,18 +180,17 @@ ON_GPU = pytest.mark.skipif(jax.default_backend() != "gpu", reason="the kernel i
 
 
 @ON_GPU
-@pytest.mark.parametrize("dtype, options", [("float32", {}), ("float64", {}), ("float32", ELASTIC),
-                                            ("float32", {"block": 32, "warps": 1})])
-def test_the_compiled_kernel_agrees_with_solve_qp_fixed_on_the_gpu(dtype, options):
+@pytest.mark.parametrize("dtype, options, layout", [("float32", {}, {"block": 128}), ("float64", {}, {"block": 128}),
+                                                    ("float32", ELASTIC, {"block": 128}),
+                                                    ("float32", {}, {"block": 32, "warps": 1})])
+def test_the_compiled_kernel_agrees_with_solve_qp_fixed_on_the_gpu(dtype, options, layout):
     """Triton's arithmetic (FMA contraction, float32 division within 2 ulp) against XLA's on the
     same GPU: the same statuses on nearly every member and, where both solved, the same
     objective (1e-4 relative in float32, 1e-6 in float64, the solver's own test tolerances)."""
     qp = controller_qps(np.random.default_rng(4), 5000, dtype)
     with jax.default_device(jax.devices("gpu")[0]):
-        layout = {"block": 128, **options}
-        solver = {k: v for k, v in options.items() if k not in ("block", "warps")}
-        a = _numpy(jax.jit(lambda qp: solve_qp_pallas(*_args(qp), **layout))(qp))
-        b = _numpy(jax.jit(lambda qp: solve_qp_fixed(*_args(qp), **solver))(qp))
+        a = _numpy(jax.jit(lambda qp: solve_qp_pallas(*_args(qp), **layout, **options))(qp))
+        b = _numpy(jax.jit(lambda qp: solve_qp_fixed(*_args(qp), **options))(qp))
     both = (a.status == Status.SOLVED) & (b.status == Status.SOLVED)
     assert np.mean(a.status == b.status) > 0.999 and np.mean(both) > 0.99
     tol = 1e-4 if dtype == "float32" else 1e-6
