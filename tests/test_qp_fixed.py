@@ -6,7 +6,7 @@ import jax
 import numpy as np
 import pytest
 
-from slidebal.qp import QP, Status, bench, solve_qp, solve_qp_fixed, solve_reference
+from slidebal.qp import QP, Status, bench, fixed, solve_qp, solve_qp_fixed, solve_reference
 from slidebal.qp.checks import kkt_errors, objective
 from slidebal.qp.random_qp import controller_qps
 
@@ -143,3 +143,21 @@ def test_the_benchmark_runs_the_fixed_solver():
                           "--repeats", "1", "--reference-count", "0"])
     assert len(records) == 1 and records[0]["solver"] == "jax-fixed" and records[0]["options"] == {"iterations": 15}
     assert records[0]["converged_fraction"] == 1.0
+
+
+def test_the_loop_ends_after_the_first_pass_that_moves_no_member():
+    # a toy iteration: member i counts up to stop[i], then stays (as a solved member does)
+    stop = jax.numpy.array([2, 5, 3])
+
+    def count(carry):
+        move = carry < stop
+        return carry + move, move
+
+    def run(iterations):
+        return jax.jit(lambda k: fixed.while_moving(k, count, jax.numpy.zeros(3, "int32")))(iterations)
+
+    (counts, passes), (full_counts, full_passes) = run(10), run(3)
+    np.testing.assert_array_equal(counts, stop)
+    assert passes == 6  # the sixth pass moved nobody
+    np.testing.assert_array_equal(full_counts, [2, 3, 3])  # the budget ends it first
+    assert full_passes == 3

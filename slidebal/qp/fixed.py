@@ -9,9 +9,11 @@ G (m, n, B), x (n, B), ...) and the small dimensions are unrolled at trace time:
 of the reduced matrix and both substitutions are Python loops over (B,) slices, the products
 with G and P are elementwise products summed over a small leading axis. Every traced op is
 then elementwise (or a short reduction) over contiguous batch entries, which XLA fuses into a
-few loop kernels per iteration with coalesced memory access. The loop runs a fixed number of
-iterations with no data-dependent exit, so the batch never waits for stragglers; the status
-is decided once, at the end, by ipm.py's own tests.
+few loop kernels per iteration with coalesced memory access. The loop runs a fixed budget of
+iterations with no per-member exit test (no member's convergence decides the batch's work); it
+only ends early once an iteration has moved no member, after which every further iteration
+would compute the same directions from the same iterates again (below), so the shortcut is
+exact. The status is decided once, at the end, by ipm.py's own tests.
 
 Scope: G x <= h and lb <= x <= ub (entries may be infinite: that row is absent), no equality
 rows; P positive semidefinite (the regularization delta of ipm.py keeps the reduced matrix
@@ -205,25 +207,43 @@ def _batch_last(a):
     return jnp.moveaxis(a, 0, -1)
 
 
+def while_moving(iterations, iteration, carry, any_moved=jnp.any):
+    """Run iteration (carry -> (carry, move (B,) bool, whether each member moved)) up to
+    `iterations` times, ending after the first pass that moved no member: from then on every
+    pass would repeat the last (module docstring). Returns (carry, passes run)."""
+
+    def more(state):
+        passes, _, moved = state
+        return (passes < iterations) & moved
+
+    def body(state):
+        passes, carry, _ = state
+        carry, move = iteration(carry)
+        return passes + 1, carry, any_moved(move)
+
+    passes, carry, _ = jax.lax.while_loop(more, body, (jnp.int32(0), carry, jnp.bool_(True)))
+    return carry, passes
+
+
 def _iterate(pr: ipm.Problem, pairs, start: ipm.Iterate, iterations, tol, delta):
-    """`iterations` Mehrotra steps from `start`, a member staying at its first solved and at its
-    last finite iterate (module docstring), in XLA: (last iterate, steps taken (B,) int32, the
-    last direction's x (n, B) and z (M, B))."""
+    """Up to `iterations` Mehrotra steps from `start`, a member staying at its first solved and
+    at its last finite iterate (module docstring), in XLA: (last iterate, steps taken (B,) int32,
+    the last direction's x (n, B) and z (M, B))."""
     B = pairs.shape[0]
 
-    def iteration(_, carry):
+    def iteration(carry):
         it, taken, _, _ = carry
         res = _residuals(pr, it)
         new, step = _mehrotra_step(pr, pairs, it, res, delta)
         move = ~_solved(pr, it, res, tol) & _finite((new, step))
         it = jax.tree.map(lambda a, b: jnp.where(move, a, b), new, it)
-        return it, taken + move, step.x, step.z
+        return (it, taken + move, step.x, step.z), move
 
     # the last direction's x and z, on which ipm._classify tests the infeasibility certificates,
     # are carried along: cheaper than running the last iteration outside the loop, which would
     # double the compilation time
     carry = (start, jnp.zeros(B, jnp.int32), jnp.zeros_like(start.x), jnp.zeros_like(start.z))
-    return jax.lax.fori_loop(0, iterations, iteration, carry)
+    return while_moving(iterations, iteration, carry)[0]
 
 
 @partial(jax.jit, static_argnames=("elastic", "ruiz_passes", "scale_cost", "loop"))
@@ -260,9 +280,9 @@ def solve_qp_fixed(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None,
     interior-point iterations each (module docstring); the batch axis leads every argument:
     P (B, n, n), q (B, n), G (B, m, n), h (B, m), lb and ub (B, n).
 
-    Options are solve_qp's (solver.py), with `iterations` in place of max_iter: the batch always
-    runs that many, members stop moving once solved (a traced value: changing it does not
-    recompile). The default 15 leaves about 2e-4 of random controller QPs unconverged in float32
+    Options are solve_qp's (solver.py), with `iterations` in place of max_iter: the batch runs
+    that many, members stop moving once solved, and the loop ends early once none moves (a
+    traced value: changing it does not recompile). The default 15 leaves about 2e-4 of random controller QPs unconverged in float32
     and 1e-4 in float64, as few as solve_qp with max_iter 30 (12 leaves 1e-3, 10 leaves 3e-2);
     the relaxed problems of elastic mode on infeasible data take 16-22. Returns a Solution with
     a leading batch axis; `iterations` counts the steps each member took, `status` is SOLVED

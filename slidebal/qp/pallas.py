@@ -19,7 +19,10 @@ Triton operations, did not compile in 14 minutes: docs/benchmarks.md).
 The iteration is fixed.py's: the same weights, reduced matrix (P + G^T W_G G + diagonal, G's rows
 added one at a time in order), Cholesky (right-looking: each entry starts from the data and
 loses one product at a time, in fixed.py's order), Mehrotra predictor-corrector, step lengths,
-SOLVED test and the rule that a member stops moving once solved or when a step is non-finite.
+SOLVED test, the rule that a member stops moving once solved or when a step is non-finite, and
+the loop's end once an iteration moves no member (fixed.while_moving), which a program decides
+for its own block: a block waits only for its slowest member (block 32: 11.8 passes of 15 on
+average on 8192 random controller QPs in float32, where the whole batch runs all 15).
 Everything outside the loop is fixed.py's: equilibration, starting point, classification,
 unscaling (fixed._solve with this loop). On the same inputs both agree to rounding (the sums
 over a tile's axis and the back substitution's order may differ from XLA's; on a GPU, Triton
@@ -70,6 +73,10 @@ def _put(tile, k, value):  # tile (k, ...) with entry k along axis 0 replaced by
 
 def _all_finite(tile):  # (block,) (Triton lowers no logical reduction: a minimum of 0s and 1s)
     return jnp.min(jnp.isfinite(tile).astype(tile.dtype), axis=tuple(range(tile.ndim - 1))) > 0
+
+
+def _any(flags):  # (block,) bool -> () (as _all_finite, by a maximum)
+    return jnp.max(flags.astype(jnp.float32)) > 0
 
 
 def _inf_norm(v):  # a tile or _Rows -> (block,)
@@ -272,8 +279,8 @@ class _Outputs(NamedTuple):
 
 
 def _kernel(treedef, n, m, *refs):
-    """One block: the iterations from the start iterate, every direction stored to dx, dz as it
-    is computed (zeros before the first, as fixed._iterate starts from), which keeps it out of
+    """One block: the iterations from the start iterate (ending once none of the block's members
+    moves: fixed.while_moving), every direction stored to dx, dz as it is computed (zeros before the first, as fixed._iterate starts from), which keeps it out of
     the loop's carry."""
     inputs, outputs = jax.tree.unflatten(treedef, refs)
     load = partial(jax.tree.map, lambda ref: ref[...])
@@ -288,16 +295,16 @@ def _kernel(treedef, n, m, *refs):
         for ref, value in zip(jax.tree.leaves(refs), jax.tree.leaves(values)):
             ref[...] = value
 
-    def iteration(_, carry):
+    def iteration(carry):
         it, taken = carry
         new, move, direction = _step(pr, pairs, it, tol, delta, norms, real, n)
         store((outputs.dx, outputs.dz), (direction.x, direction.z))
-        return jax.tree.map(lambda a, b: jnp.where(move, a, b), new, it), taken + move
+        return (jax.tree.map(lambda a, b: jnp.where(move, a, b), new, it), taken + move), move
 
     start = load(inputs.start)
     store((outputs.dx, outputs.dz), jax.tree.map(jnp.zeros_like, (start.x, start.z)))
-    it, taken = jax.lax.fori_loop(0, inputs.iterations[0], iteration,
-                                  (start, jnp.zeros(pairs.shape, jnp.int32)))
+    (it, taken), _ = fixed.while_moving(inputs.iterations[0], iteration, (start, jnp.zeros(pairs.shape, jnp.int32)),
+                                        _any)
     store((outputs.last, outputs.taken), (it, taken))
 
 
