@@ -62,8 +62,9 @@ def test_a_batch_of_static_instances_runs_its_episodes_as_a_mixed_batch_does(cel
 
 
 def test_the_control_step_qp_is_skipped_for_a_batch_without_sliding_instances():
-    """SOLVE_BATCH under vmap: a batch with an active instance solves every member as the batch
-    solver does; a batch with none returns each warm start, unsolved after 0 iterations."""
+    """SOLVE_BATCH under vmap: a batch with an active instance solves it as the batch solver does
+    and returns the others' warm starts, solved after 0 iterations; a batch with none returns each
+    warm start, unsolved after 0 iterations."""
     with jax.enable_x64(True):
         qp = controller_qps(np.random.default_rng(7), 4)
         args = (qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub)
@@ -72,8 +73,9 @@ def test_the_control_step_qp_is_skipped_for_a_batch_without_sliding_instances():
         some = solve(*args, *warm, np.array([False, True, False, False]))
         none = solve(*args, *warm, np.zeros(4, bool))
         direct = solve_qp_fixed(*args, warm_start=warm, **episode.FIXED_QP_OPTIONS)
-    np.testing.assert_array_equal(np.asarray(some.x), np.asarray(direct.x))
-    assert np.asarray(some.converged).all()
+    np.testing.assert_array_equal(np.asarray(some.x[1]), np.asarray(direct.x[1]))
+    np.testing.assert_array_equal(np.asarray(some.x)[[0, 2, 3]], warm[0][[0, 2, 3]])
+    assert np.asarray(some.converged).all() and (np.asarray(some.iterations)[[0, 2, 3]] == 0).all()
     np.testing.assert_array_equal(np.asarray(none.x), warm[0])
     np.testing.assert_array_equal(np.asarray(none.z), warm[1])
     assert not np.asarray(none.converged).any() and (np.asarray(none.iterations) == 0).all()

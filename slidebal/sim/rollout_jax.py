@@ -31,12 +31,23 @@ def _per_problem(solve):
     """solve (solve_qp_fixed or solve_qp_pallas) as solve(P, q, G, h, lb, ub, warm_x (n,), warm_z (m,),
     active ()) -> Solution of one instance's QP with the controller's options, which under jax.vmap
     is one call on the whole batch (qp.per_problem). An instance that is not `active` (a static
-    controller's) needs no QP; a batch with none active skips the solve and returns the warm start,
-    unsolved after 0 iterations (grid.batches gives a sweep's cells of one controller their own
-    batches where it can)."""
+    controller's, or one that has fallen, whose metrics are frozen) needs no QP: its problem is
+    swapped for min |x - warm_x|^2 / 2 with every row absent, which its warm start solves, so it
+    returns warm_x after 0 iterations and costs the solver's loop no pass (its loop ends once no
+    member moves: qp.fixed.while_moving). A batch with none active skips the solve and returns
+    the warm start, unsolved after 0 iterations (grid.batches gives a sweep's cells of one
+    controller their own batches where it can)."""
     def batch(P, q, G, h, lb, ub, warm_x, warm_z, active):
         def solved():
-            return solve(P, q, G, h, lb, ub, warm_start=(warm_x, warm_z), **episode.FIXED_QP_OPTIONS)
+            def idle(real, stand_in):  # the stand-in problem where not active
+                return jnp.where(jnp.reshape(active, active.shape + (1,) * (real.ndim - 1)), real, stand_in)
+
+            absent = jnp.full_like(h, jnp.inf)
+            P_, q_, G_, h_, lb_, ub_ = map(idle, (P, q, G, h, lb, ub),
+                                          (jnp.broadcast_to(jnp.eye(q.shape[-1], dtype=P.dtype), P.shape), -warm_x,
+                                           jnp.zeros_like(G), absent, -jnp.full_like(lb, jnp.inf),
+                                           jnp.full_like(ub, jnp.inf)))
+            return solve(P_, q_, G_, h_, lb_, ub_, warm_start=(warm_x, warm_z), **episode.FIXED_QP_OPTIONS)
 
         def skipped():
             zeros = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(solved))
@@ -92,7 +103,8 @@ def _control_step(mx, ids: observe.Ids, ctx, carry: Carry, t, dt, settings: Sett
     kin, dyn = episode.quantities(ctx, q, qdot)
     here = episode.anchored(ctx, d.qpos)
     pr, qp = episode.prepare(here, kin, dyn, q)
-    sol = SOLVE_BATCH[settings.qp_solver](qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub, *carry.qp_start, ~ctx.use_static)
+    sol = SOLVE_BATCH[settings.qp_solver](qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub, *carry.qp_start,
+                                          ~ctx.use_static & ~carry.tally.fell)
     tau, state, info = episode.finish(here, pr, qp, sol.x, sol.converged, carry.state, q, qdot, dt)
     for _ in range(settings.control_every):
         d = plant.step(mx, d, tau.astype(d.ctrl.dtype))
