@@ -59,3 +59,17 @@ def test_the_kernel_layout_flags_are_refused_for_other_solvers(flag, capsys):
     with pytest.raises(SystemExit) as exit_:
         bench.main(["--solver", "fixed", flag, "4"])
     assert exit_.value.code == 2 and "apply to --solver pallas" in capsys.readouterr().err
+
+
+def test_several_kernel_layouts_are_each_a_record_on_the_same_problems(monkeypatch):
+    """--block and --warps with several values: one record per (block, warps), every one solving
+    the problems drawn once for its (dtype, batch)."""
+    drawn = []
+    real_problems, fixed = bench._problems, bench.SOLVERS["fixed"]
+    monkeypatch.setattr(bench, "_problems", lambda *a: drawn.append(a) or real_problems(*a))
+    # the kernel runs on a GPU only: its iterations, by solve_qp_fixed, stand in for it here
+    monkeypatch.setitem(bench.SOLVERS, "pallas", lambda qp, **options: fixed(qp, iterations=options["iterations"]))
+    records = bench.main(["--solver", "pallas", "--block", "32", "128", "--warps", "1", "4", "--iterations", "3",
+                          "--batches", "5", "--dtypes", "float64", "--repeats", "1", "--reference-count", "0"])
+    layouts = [dict(block=b, warps=w, iterations=3) for b in (32, 128) for w in (1, 4)]
+    assert [r["options"] for r in records] == layouts and len(drawn) == 1

@@ -16,6 +16,7 @@ lines:
     python -m slidebal.qp.bench --batches 1 256 --dtypes float64 --json out.jsonl
     python -m slidebal.qp.bench --solver fixed --iterations 15 --batches 65536 --dtypes float32
     python -m slidebal.qp.bench --solver pallas --batches 262144 --dtypes float32 --reference-count 0
+    python -m slidebal.qp.bench --solver pallas --block 32 128 --warps 1 4 --batches 262144 --dtypes float32
     python -m slidebal.qp.bench --problems episode --solver fixed --batches 262144 --dtypes float32
 """
 
@@ -74,13 +75,13 @@ def controller_options(solver: str) -> dict:
     return dict(episode.QP_OPTIONS if solver == "ipm" else episode.FIXED_QP_OPTIONS)  # a cap / fixed iterations
 
 
-def bench_jax(batch: int, dtype: str, repeats: int = 5, seed: int = 0, solver: str = "ipm", problems="random",
-              recorded: QP | None = None, **options) -> dict:
-    """Solves per second of the jitted SOLVERS[solver] on `batch` QPs of `dtype` (_problems).
-    `iterations` in the record is the mean count of steps taken (for "fixed" and "pallas": until
-    solved)."""
+def bench_jax(qp: QP, dtype: str, repeats: int = 5, solver: str = "ipm", problems="random", **options) -> dict:
+    """Solves per second of the jitted SOLVERS[solver] on the batch `qp` of `dtype` (_problems,
+    of kind `problems`). `iterations` in the record is the mean count of steps taken (for "fixed"
+    and "pallas": until solved)."""
+    batch = len(qp.q)
     with jax.enable_x64(dtype == "float64"):
-        qp = jax.device_put(_problems(problems, batch, dtype, seed, recorded))
+        qp = jax.device_put(qp)
         solve = jax.jit(lambda qp: SOLVERS[solver](qp, **options))
         start = time.perf_counter()
         solution = jax.block_until_ready(solve(qp))
@@ -112,16 +113,19 @@ def bench_clarabel(count: int, seed: int = 0, problems="random", recorded: QP | 
 
 
 def iter_bench(batches=(1, 16, 256, 4096, 65536), dtypes=("float32", "float64"), repeats=5,
-               reference_count=200, seed=0, solver="ipm", problems="random", **options):
-    """JAX records of `solver` for every (dtype, batch), then one Clarabel record (skipped if
-    reference_count is 0), each yielded as soon as it is measured. `options` go to the solver
-    (for episode problems, over the controller's)."""
+               reference_count=200, seed=0, solver="ipm", problems="random", variants=({},), **options):
+    """JAX records of `solver` for every (dtype, batch) and, on the same problems, each of
+    `variants` (option dicts laid over `options`: the Pallas kernel's layouts, say), then one
+    Clarabel record (skipped if reference_count is 0), each yielded as soon as it is measured.
+    `options` go to the solver (for episode problems, over the controller's)."""
     recorded = None
     if problems == "episode":
         recorded, options = episode_qps(), controller_options(solver) | options
     for dtype in dtypes:
         for batch in batches:
-            yield bench_jax(batch, dtype, repeats, seed, solver, problems, recorded, **options)
+            qp = _problems(problems, batch, dtype, seed, recorded)
+            for variant in variants:
+                yield bench_jax(qp, dtype, repeats, solver, problems, **(options | variant))
     if reference_count:
         yield bench_clarabel(reference_count, seed, problems, recorded)
 
@@ -156,9 +160,10 @@ def main(argv=None) -> list[dict]:
     parser.add_argument("--max-iter", type=int, default=None, help="solve_qp's max_iter (default: its own)")
     parser.add_argument("--iterations", type=int, default=None,
                         help="solve_qp_fixed's and solve_qp_pallas's iterations (default: theirs)")
-    parser.add_argument("--block", type=int, default=None,
-                        help="solve_qp_pallas's members per program (default: its own)")
-    parser.add_argument("--warps", type=int, default=None,
+    parser.add_argument("--block", type=int, nargs="+", default=None,
+                        help="solve_qp_pallas's members per program (default: its own; several: each, with "
+                             "each of --warps)")
+    parser.add_argument("--warps", type=int, nargs="+", default=None,
                         help="solve_qp_pallas's warps per program (default: its own)")
     parser.add_argument("--problems", choices=["random", "episode"], default="random",
                         help="random QPs of the controller's shape, or the controller's own from cpu episodes")
@@ -169,12 +174,13 @@ def main(argv=None) -> list[dict]:
         parser.error("--max-iter applies to --solver ipm, --iterations to --solver fixed and pallas")
     if (args.block, args.warps) != (None, None) and args.solver != "pallas":
         parser.error("--block and --warps apply to --solver pallas")
-    given = ({"max_iter": args.max_iter} if args.solver == "ipm"
-             else {"iterations": args.iterations, "block": args.block, "warps": args.warps})
+    given = {"max_iter": args.max_iter} if args.solver == "ipm" else {"iterations": args.iterations}
     options = {name: value for name, value in given.items() if value is not None}
+    variants = [{name: value for name, value in (("block", block), ("warps", warps)) if value is not None}
+                for block in args.block or [None] for warps in args.warps or [None]]
     records = []
     for record in iter_bench(args.batches, args.dtypes, args.repeats, args.reference_count, args.seed,
-                             args.solver, args.problems, **options):
+                             args.solver, args.problems, variants, **options):
         records.append(record)  # written at once, so that a run cut short keeps what it measured
         print(format_table([record]).splitlines()[1], file=sys.stderr, flush=True)
         if args.json:
