@@ -280,8 +280,8 @@ class _Outputs(NamedTuple):
 
 def _kernel(treedef, n, m, *refs):
     """One block: the iterations from the start iterate (ending once none of the block's members
-    moves: fixed.while_moving), every direction stored to dx, dz as it is computed (zeros before the first, as fixed._iterate starts from), which keeps it out of
-    the loop's carry."""
+    moves: fixed.while_moving), every direction stored to dx, dz as it is computed (zeros before
+    the first, as fixed._iterate starts from), which keeps it out of the loop's carry."""
     inputs, outputs = jax.tree.unflatten(treedef, refs)
     load = partial(jax.tree.map, lambda ref: ref[...])
     pr = ipm.Problem(P=inputs.P[...], q=inputs.q[...], G=_G(inputs.G, m), d=load(inputs.d),
