@@ -58,10 +58,6 @@ def _stack_transpose(G, v):  # (m, n, B), (M, B) -> (n, B) C^T v
     return jnp.sum(G * v[:m, None], axis=0) - v[m:m + n] + v[m + n:]
 
 
-def _pad_to_rows(v_G, n):  # (m, B) -> (M, B) zeros on the bound rows
-    return jnp.concatenate([v_G, jnp.zeros((2 * n,) + v_G.shape[1:], v_G.dtype)])
-
-
 def _cho_solve(factor, g):
     """H^-1 g (n, B) from unrolled.cholesky's factor of H."""
     return jnp.stack(unrolled.substitute(factor, g))
@@ -87,7 +83,7 @@ def _residuals(pr: ipm.Problem, it: ipm.Iterate) -> ipm.Residuals:
     m, n = pr.G.shape[:2]
     primal = _stack_apply(pr.G, it.x) + it.s - pr.d
     if it.t is not None:
-        primal = primal - _pad_to_rows(it.t, n)
+        primal = primal - ipm._pad_to_rows(it.t, n)
     return ipm.Residuals(
         dual=_matvec(pr.P, it.x) + pr.q + _stack_transpose(pr.G, it.z),
         primal=pr.present * primal,
@@ -96,22 +92,12 @@ def _residuals(pr: ipm.Problem, it: ipm.Iterate) -> ipm.Residuals:
     )
 
 
-def _weights(pr: ipm.Problem, it: ipm.Iterate, delta):
-    """ipm._weights, batch-minor: (W, e) of (M, B)."""
-    n = pr.q.shape[0]
-    denominator = it.s + delta * it.z
-    if it.t is not None:
-        denominator = denominator + it.z * _pad_to_rows(it.t / it.w, n)
-    e = pr.present / denominator
-    return it.z * e, e
-
-
 def _direction(pr, it, res, factor, W, e, r_c, r_ct) -> ipm.Iterate:
     """ipm._direction, batch-minor and without equalities."""
     m, n = pr.G.shape[:2]
     Wr = W * res.primal + e * r_c  # (M, B)
     if it.t is not None:
-        Wr = Wr - W * _pad_to_rows((r_ct + it.t * res.elastic) / it.w, n)
+        Wr = Wr - W * ipm._pad_to_rows((r_ct + it.t * res.elastic) / it.w, n)
     dx = _cho_solve(factor, -res.dual - _stack_transpose(pr.G, Wr))
     C_dx = _stack_apply(pr.G, dx)  # (M, B)
     dz = W * C_dx + Wr
@@ -120,7 +106,7 @@ def _direction(pr, it, res, factor, W, e, r_c, r_ct) -> ipm.Iterate:
         return ipm.Iterate(dx, pr.present * ds, dz, it.y, None, None)
     dt = (r_ct + it.t * res.elastic + it.t * dz[:m]) / it.w
     dw = -res.elastic - dz[:m]
-    return ipm.Iterate(dx, pr.present * (ds + _pad_to_rows(dt, n)), dz, it.y, dt, dw)
+    return ipm.Iterate(dx, pr.present * (ds + ipm._pad_to_rows(dt, n)), dz, it.y, dt, dw)
 
 
 def _max_step(it: ipm.Iterate, d: ipm.Iterate):
@@ -138,7 +124,7 @@ def _complementarity(it: ipm.Iterate):  # (B,) sum of s z (+ t w)
 def _mehrotra_step(pr: ipm.Problem, pairs, it: ipm.Iterate, res: ipm.Residuals, delta):
     """ipm._mehrotra_step, batch-minor: (next iterate, the direction taken); pairs (B,) is
     ipm._pair_count."""
-    W, e = _weights(pr, it, delta)
+    W, e = ipm._weights(pr, it, delta)  # elementwise: (W, e) of (M, B)
     factor = _factor(pr, W, delta)
     mu = _complementarity(it) / pairs
     tw = None if it.t is None else it.t * it.w

@@ -98,8 +98,8 @@ def resolve_options(dtype, tol=None, tol_inf=None, regularization=None, ruiz_pas
     return Options(*(d if g is None else g for g, d in zip(given, defaults)))
 
 
-def _pad_to_rows(v_G, n):  # (m,) -> (M,) zeros on the bound rows
-    return jnp.concatenate([v_G, jnp.zeros(2 * n, v_G.dtype)])
+def _pad_to_rows(v_G, n):  # (m, ...) -> (M, ...) zeros on the bound rows (fixed.py's batch axis trailing)
+    return jnp.concatenate([v_G, jnp.zeros((2 * n,) + v_G.shape[1:], v_G.dtype)])
 
 
 def _residuals(pr: Problem, it: Iterate) -> Residuals:

@@ -159,7 +159,7 @@ def _substitute(factor, g, n):
 
 
 def _weights(pr: ipm.Problem, it: ipm.Iterate, delta):
-    """fixed._weights: (W, e) as _Rows."""
+    """ipm._weights: (W, e) as _Rows."""
     denominator = jax.tree.map(lambda s, z: s + delta * z, it.s, it.z)
     if it.t is not None:
         denominator = denominator._replace(g=denominator.g + it.z.g * (it.t / it.w))
