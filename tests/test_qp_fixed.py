@@ -90,6 +90,24 @@ def test_batched_equals_one_at_a_time(x64, problems, solved64):
     np.testing.assert_allclose(single.z[0], solved64.z[1], rtol=1e-9, atol=1e-9)
 
 
+def test_a_large_batch_in_two_phases_equals_small_batches_in_one(x64):
+    """B = 512: the whole batch until at most B / COMPACT members move, then those alone; the same
+    QPs (infeasible ones among them, which run the whole budget) in batches too small for a second
+    phase give the same results."""
+    qp = controller_qps(np.random.default_rng(5), 512)
+    qp = type(qp)(*[None if a is None else np.concatenate([a[:-24], b[-24:]]) for a, b in zip(qp, _infeasible(qp))])
+    assert 512 // fixed.COMPACT >= fixed.COMPACT_LEAST > 64 // fixed.COMPACT
+    assert "sort" in str(jax.make_jaxpr(solve_qp_fixed)(*_args(qp)))  # the second phase's gather
+    large = solve_qp_fixed(*_args(qp))
+    small = [solve_qp_fixed(*[a[i:i + 64] for a in _args(qp)]) for i in range(0, 512, 64)]
+    for field in ("status", "iterations"):
+        np.testing.assert_array_equal(getattr(large, field), np.concatenate([getattr(s, field) for s in small]))
+    assert (np.asarray(large.status[-24:]) == Status.PRIMAL_INFEASIBLE).all() and np.asarray(large.converged[:-24]).all()
+    for field in ("x", "z"):
+        np.testing.assert_allclose(getattr(large, field), np.concatenate([getattr(s, field) for s in small]),
+                                   rtol=1e-8, atol=1e-8)
+
+
 def test_too_few_iterations_give_max_iter_with_finite_output(x64, problems):
     capped = solve_qp_fixed(*_args(problems), iterations=2)  # traced: no new compilation
     assert np.all(np.asarray(capped.status) == Status.MAX_ITER) and np.all(np.isfinite(capped.x))

@@ -13,7 +13,8 @@ few loop kernels per iteration with coalesced memory access. The loop runs a fix
 iterations with no per-member exit test (no member's convergence decides the batch's work); it
 only ends early once an iteration has moved no member, after which every further iteration
 would compute the same directions from the same iterates again (below), so the shortcut is
-exact. The status is decided once, at the end, by ipm.py's own tests.
+exact; and in a large batch, once few members still move, it carries on with those alone
+(_iterate). The status is decided once, at the end, by ipm.py's own tests.
 
 Scope: G x <= h and lb <= x <= ub (entries may be infinite: that row is absent), no equality
 rows; P positive semidefinite (the regularization delta of ipm.py keeps the reduced matrix
@@ -39,6 +40,9 @@ from slidebal.qp import ipm, unrolled
 from slidebal.qp.scaling import equilibrate
 from slidebal.qp.solver import _dtype
 from slidebal.qp.types import QP, Solution, Status
+
+# _iterate's second phase: at most B / COMPACT members, for batches where that is COMPACT_LEAST or more.
+COMPACT, COMPACT_LEAST = 8, 16
 
 # Throughout: B the batch size (last axis), n variables, m rows of G, M = m + 2n stacked rows
 # C x <= d of kkt.py (C = [G; -I; I], d = [h; -lb; ub]). ipm.Problem, ipm.Iterate and
@@ -193,19 +197,20 @@ def _batch_last(a):
     return jnp.moveaxis(a, 0, -1)
 
 
-def while_moving(iterations, iteration, carry, any_moved=jnp.any):
+def while_moving(iterations, iteration, carry, busy=jnp.any):
     """Run iteration (carry -> (carry, move (B,) bool, whether each member moved)) up to
-    `iterations` times, ending after the first pass that moved no member: from then on every
-    pass would repeat the last (module docstring). Returns (carry, passes run)."""
+    `iterations` times while busy(move) holds for the last pass: by default until a pass moves no
+    member, from when on every pass would repeat the last (module docstring). Returns (carry,
+    passes run)."""
 
     def more(state):
-        passes, _, moved = state
-        return (passes < iterations) & moved
+        passes, _, go_on = state
+        return (passes < iterations) & go_on
 
     def body(state):
         passes, carry, _ = state
         carry, move = iteration(carry)
-        return passes + 1, carry, any_moved(move)
+        return passes + 1, carry, busy(move)
 
     passes, carry, _ = jax.lax.while_loop(more, body, (jnp.int32(0), carry, jnp.bool_(True)))
     return carry, passes
@@ -214,22 +219,39 @@ def while_moving(iterations, iteration, carry, any_moved=jnp.any):
 def _iterate(pr: ipm.Problem, pairs, start: ipm.Iterate, iterations, tol, delta):
     """Up to `iterations` Mehrotra steps from `start`, a member staying at its first solved and
     at its last finite iterate (module docstring), in XLA: (last iterate, steps taken (B,) int32,
-    the last direction's x (n, B) and z (M, B))."""
+    the last direction's x (n, B) and z (M, B)).
+
+    In two phases where the batch is large: the whole batch until at most B / COMPACT members
+    still move, then those members alone, gathered into a batch of B / COMPACT, for the passes
+    left (a pass costs in proportion to the members it carries; members are independent and a
+    member that has once not moved never moves again, so the results are the one-phase loop's)."""
     B = pairs.shape[0]
 
-    def iteration(carry):
-        it, taken, _, _ = carry
-        res = _residuals(pr, it)
-        new, step = _mehrotra_step(pr, pairs, it, res, delta)
-        move = ~_solved(pr, it, res, tol) & _finite((new, step))
-        it = jax.tree.map(lambda a, b: jnp.where(move, a, b), new, it)
-        return (it, taken + move, step.x, step.z), move
+    def iteration_of(pr, pairs):
+        def iteration(carry):
+            it, taken, _, _ = carry
+            res = _residuals(pr, it)
+            new, step = _mehrotra_step(pr, pairs, it, res, delta)
+            move = ~_solved(pr, it, res, tol) & _finite((new, step))
+            it = jax.tree.map(lambda a, b: jnp.where(move, a, b), new, it)
+            return (it, taken + move, step.x, step.z), move
+
+        return iteration
 
     # the last direction's x and z, on which ipm._classify tests the infeasibility certificates,
     # are carried along: cheaper than running the last iteration outside the loop, which would
     # double the compilation time
     carry = (start, jnp.zeros(B, jnp.int32), jnp.zeros_like(start.x), jnp.zeros_like(start.z))
-    return while_moving(iterations, iteration, carry)[0]
+    few = B // COMPACT
+    if few < COMPACT_LEAST:
+        return while_moving(iterations, iteration_of(pr, pairs), carry)[0]
+    carry, passes = while_moving(iterations, iteration_of(pr, pairs), carry, busy=lambda move: jnp.sum(move) > few)
+    moving = carry[1] == passes  # (B,) moved in every pass so far: the members that may move on
+    members = jnp.argsort(~moving, stable=True)[:few]  # (few,) all of those, then stopped ones
+    gather = partial(jax.tree.map, lambda a: a[..., members])
+    rest, _ = while_moving(iterations - passes, iteration_of(gather(pr), pairs[members]), gather(carry))
+    changed = moving[members]
+    return jax.tree.map(lambda a, r: a.at[..., members].set(jnp.where(changed, r, a[..., members])), carry, rest)
 
 
 @partial(jax.jit, static_argnames=("elastic", "ruiz_passes", "scale_cost", "loop"))
