@@ -251,7 +251,11 @@ def _iterate(pr: ipm.Problem, pairs, start: ipm.Iterate, iterations, tol, delta)
     gather = partial(jax.tree.map, lambda a: a[..., members])
     rest, _ = while_moving(iterations - passes, iteration_of(gather(pr), pairs[members]), gather(carry))
     changed = moving[members]
-    return jax.tree.map(lambda a, r: a.at[..., members].set(jnp.where(changed, r, a[..., members])), carry, rest)
+
+    def scatter(a, r):  # a (..., B) with r (..., few) written back where changed
+        return a.at[..., members].set(jnp.where(changed, r, a[..., members]), unique_indices=True)
+
+    return jax.tree.map(scatter, carry, rest)
 
 
 @partial(jax.jit, static_argnames=("elastic", "ruiz_passes", "scale_cost", "loop"))
