@@ -22,8 +22,9 @@ loses one product at a time, in fixed.py's order), Mehrotra predictor-corrector,
 SOLVED test, the rule that a member stops moving once solved or when a step is non-finite, and
 the loop's end once an iteration moves no member (fixed.while_moving), which a program decides
 for its own block: a block waits only for its slowest member (block 32: 11.8 passes of 15 on
-average on 8192 random controller QPs in float32, where the whole batch runs all 15).
-Everything outside the loop is fixed.py's: equilibration, starting point, classification,
+average on 8192 random controller QPs in float32, where one loop over the whole batch runs all
+15; fixed.py's loop gets part of that back by a second phase on its last movers). Everything
+outside the loop is fixed.py's: equilibration, starting point, classification,
 unscaling (fixed._solve with this loop). On the same inputs both agree to rounding (the sums
 over a tile's axis and the back substitution's order may differ from XLA's; on a GPU, Triton
 contracts products and sums into FMAs and divides to within 2 ulp in float32).

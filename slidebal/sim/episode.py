@@ -36,7 +36,7 @@ from slidebal.sim import cell
 QP_OPTIONS = dict(elastic=True, penalty=1e7, max_iter=30, ruiz_passes=0, scale_cost=False)
 
 # The jax backend (rollout_jax.SOLVE_BATCH) solves each control step's QPs, the whole batch at
-# once, with solve_qp_fixed (the batch-minor solver: ~4x solve_qp's rate on a GPU) for a fixed 20
+# once, with solve_qp_fixed (the batch-minor solver: ~4x solve_qp's rate on a GPU) for up to 20
 # iterations, warm-started from the instance's previous solution (zeros at the first step). On the 543 QPs of 0.5 s cpu episodes
 # of the paper's three cases (`slidebal bench qp --problems episode`), each warm-started from the
 # solution of the one before, float64 solves 100 % in 20 iterations (99.8 % in 15 and 12; cold: 100,
