@@ -92,14 +92,14 @@ def test_batched_equals_one_at_a_time(x64, problems, solved64):
 
 def test_a_large_batch_in_two_phases_equals_small_batches_in_one(x64):
     """B = 512: the whole batch until at most B / COMPACT members move, then those alone; the same
-    QPs (infeasible ones among them, which run the whole budget) in batches too small for a second
-    phase give the same results."""
+    QPs (infeasible ones among them, which run the whole budget) in batches of 32, too small for a
+    second phase, give the same results."""
     qp = controller_qps(np.random.default_rng(5), 512)
     qp = type(qp)(*[None if a is None else np.concatenate([a[:-24], b[-24:]]) for a, b in zip(qp, _infeasible(qp))])
-    assert 512 // fixed.COMPACT >= fixed.COMPACT_LEAST > 64 // fixed.COMPACT
+    assert 512 // fixed.COMPACT >= fixed.COMPACT_LEAST > 32 // fixed.COMPACT
     assert "sort" in str(jax.make_jaxpr(solve_qp_fixed)(*_args(qp)))  # the second phase's gather
     large = solve_qp_fixed(*_args(qp))
-    small = [solve_qp_fixed(*[a[i:i + 64] for a in _args(qp)]) for i in range(0, 512, 64)]
+    small = [solve_qp_fixed(*[a[i:i + 32] for a in _args(qp)]) for i in range(0, 512, 32)]
     for field in ("status", "iterations"):
         np.testing.assert_array_equal(getattr(large, field), np.concatenate([getattr(s, field) for s in small]))
     assert (np.asarray(large.status[-24:]) == Status.PRIMAL_INFEASIBLE).all() and np.asarray(large.converged[:-24]).all()

@@ -42,7 +42,7 @@ from slidebal.qp.solver import _dtype
 from slidebal.qp.types import QP, Solution, Status
 
 # _iterate's second phase: at most B / COMPACT members, for batches where that is COMPACT_LEAST or more.
-COMPACT, COMPACT_LEAST = 8, 16
+COMPACT, COMPACT_LEAST = 4, 16
 
 # Throughout: B the batch size (last axis), n variables, m rows of G, M = m + 2n stacked rows
 # C x <= d of kkt.py (C = [G; -I; I], d = [h; -lb; ub]). ipm.Problem, ipm.Iterate and
