@@ -297,9 +297,9 @@ def solve_qp_fixed(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None,
     solved, and the loop ends once none moves. The default 15 leaves about 2e-4 of random
     controller QPs unconverged in float32 and 1e-4 in float64, as few as solve_qp with max_iter
     30 (12 leaves 1e-3, 10 leaves 3e-2); the relaxed problems of elastic mode on infeasible data
-    take 16-22. Returns a Solution with a leading batch axis; `iterations` counts the steps each member took, `status` is SOLVED
-    where the final iterate passes solve_qp's tolerances. Jit-able with elastic, ruiz_passes and
-    scale_cost static; the dtype follows the inputs.
+    take 16-22. Returns a Solution with a leading batch axis; `iterations` counts the steps each
+    member took, `status` is SOLVED where the final iterate passes solve_qp's tolerances.
+    Jit-able with elastic, ruiz_passes and scale_cost static; the dtype follows the inputs.
     """
     return _solve(_iterate, P, q, G, h, lb, ub, iterations, tol, tol_inf, regularization, elastic, penalty,
                   warm_start, ruiz_passes, scale_cost)

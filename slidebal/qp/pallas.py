@@ -304,8 +304,8 @@ def _kernel(treedef, n, m, *refs):
 
     start = load(inputs.start)
     store((outputs.dx, outputs.dz), jax.tree.map(jnp.zeros_like, (start.x, start.z)))
-    (it, taken), _ = fixed.while_moving(inputs.iterations[0], iteration, (start, jnp.zeros(pairs.shape, jnp.int32)),
-                                        _any)
+    first = (start, jnp.zeros(pairs.shape, jnp.int32))
+    (it, taken), _ = fixed.while_moving(inputs.iterations[0], iteration, first, busy=_any)
     store((outputs.last, outputs.taken), (it, taken))
 
 
