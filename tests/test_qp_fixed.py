@@ -174,8 +174,8 @@ def test_the_loop_ends_after_the_first_pass_that_moves_no_member():
     def run(iterations):
         return jax.jit(lambda k: fixed.while_moving(k, count, jax.numpy.zeros(3, "int32")))(iterations)
 
-    (counts, passes), (full_counts, full_passes) = run(10), run(3)
+    (counts, passes), (capped_counts, capped_passes) = run(10), run(3)
     np.testing.assert_array_equal(counts, stop)
     assert passes == 6  # the sixth pass moved nobody
-    np.testing.assert_array_equal(full_counts, [2, 3, 3])  # the budget ends it first
-    assert full_passes == 3
+    np.testing.assert_array_equal(capped_counts, [2, 3, 3])  # the budget ends it first
+    assert capped_passes == 3
