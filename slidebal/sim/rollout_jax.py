@@ -42,12 +42,10 @@ def _per_problem(solve):
             def idle(real, stand_in):  # the stand-in problem where not active
                 return jnp.where(jnp.reshape(active, active.shape + (1,) * (real.ndim - 1)), real, stand_in)
 
-            absent = jnp.full_like(h, jnp.inf)
-            P_, q_, G_, h_, lb_, ub_ = map(idle, (P, q, G, h, lb, ub),
-                                          (jnp.broadcast_to(jnp.eye(q.shape[-1], dtype=P.dtype), P.shape), -warm_x,
-                                           jnp.zeros_like(G), absent, -jnp.full_like(lb, jnp.inf),
-                                           jnp.full_like(ub, jnp.inf)))
-            return solve(P_, q_, G_, h_, lb_, ub_, warm_start=(warm_x, warm_z), **episode.FIXED_QP_OPTIONS)
+            stand_in = (jnp.broadcast_to(jnp.eye(q.shape[-1], dtype=P.dtype), P.shape), -warm_x, jnp.zeros_like(G),
+                        jnp.full_like(h, jnp.inf), jnp.full_like(lb, -jnp.inf), jnp.full_like(ub, jnp.inf))
+            qp = map(idle, (P, q, G, h, lb, ub), stand_in)
+            return solve(*qp, warm_start=(warm_x, warm_z), **episode.FIXED_QP_OPTIONS)
 
         def skipped():
             zeros = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(solved))
