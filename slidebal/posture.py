@@ -63,10 +63,11 @@ def displaced(chain: kinematics.Chain, q_nominal, dx, dy, upright=False):
     (a bool, may be traced) keeps the torso and swing leg at their nominal orientation."""
     base = q_nominal[jnp.array([ROLL, PITCH])]
     target = jnp.stack([dx, dy])
-    rigid = lambda a: q_nominal.at[ROLL].set(a[0]).at[PITCH].set(a[1])  # noqa: E731
-    q_rigid = rigid(_solve_ankle(chain, rigid, target, base))
-    q_upright = _upright(q_nominal)(_solve_ankle(chain, _upright(q_nominal), target, base))
-    return jnp.where(upright, q_upright, q_rigid)
+
+    def q_of(a):  # one Newton solve on the chosen map, not one on each: one loop in a compiled sweep
+        return jnp.where(upright, _upright(q_nominal)(a), q_nominal.at[ROLL].set(a[0]).at[PITCH].set(a[1]))
+
+    return q_of(_solve_ankle(chain, q_of, target, base))
 
 
 def setpoint(chain: kinematics.Chain, q_nominal):
