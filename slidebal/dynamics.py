@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from slidebal.kinematics import Kinematics
+from slidebal.qp.unrolled import einsum
 
 GRAVITY = 9.81  # [m/s^2], the models' default
 
@@ -30,22 +31,22 @@ class Dynamics(NamedTuple):
 
 
 def world_inertia(kin: Kinematics, inertia_local):
-    return jnp.einsum("lij,ljk,lmk->lim", kin.rot, inertia_local, kin.rot)
+    return einsum("lij,ljk,lmk->lim", kin.rot, inertia_local, kin.rot)
 
 
 def gravity_torque(kin: Kinematics, mass):
     """(n,) joint torques that hold the chain still against gravity: sum_i Jv_i^T m_i g ez."""
-    return GRAVITY * jnp.einsum("l,ln->n", mass, kin.com_jac[:, 2, :])
+    return GRAVITY * einsum("l,ln->n", mass, kin.com_jac[:, 2, :])
 
 
 def dynamics(kin: Kinematics, mass, inertia_local) -> Dynamics:
     """mass: (L,) [kg]; inertia_local: (L, 3, 3) about the link COMs in link axes."""
     inertia = world_inertia(kin, inertia_local)
-    omega = jnp.einsum("lin,n->li", kin.ang_jac, kin.qdot)
-    H = (jnp.einsum("l,lin,lim->nm", mass, kin.com_jac, kin.com_jac)
-         + jnp.einsum("lin,lij,ljm->nm", kin.ang_jac, inertia, kin.ang_jac))
-    spin = jnp.einsum("lij,lj->li", inertia, kin.ang_bias) + jnp.cross(omega, jnp.einsum("lij,lj->li", inertia, omega))
+    omega = einsum("lin,n->li", kin.ang_jac, kin.qdot)
+    H = (einsum("l,lin,lim->nm", mass, kin.com_jac, kin.com_jac)
+         + einsum("lin,lij,ljm->nm", kin.ang_jac, inertia, kin.ang_jac))
+    spin = einsum("lij,lj->li", inertia, kin.ang_bias) + jnp.cross(omega, einsum("lij,lj->li", inertia, omega))
     gravity = gravity_torque(kin, mass)
-    bias = (jnp.einsum("l,lin,li->n", mass, kin.com_jac, kin.com_bias)
-            + jnp.einsum("lin,li->n", kin.ang_jac, spin) + gravity)
+    bias = (einsum("l,lin,li->n", mass, kin.com_jac, kin.com_bias)
+            + einsum("lin,li->n", kin.ang_jac, spin) + gravity)
     return Dynamics(H, bias, gravity, inertia)

@@ -43,7 +43,7 @@ def matrix(e):
     rz = jnp.array([[ca, -sa, 0.0], [sa, ca, 0.0], [0.0, 0.0, 1.0]])
     rx = jnp.array([[1.0, 0.0, 0.0], [0.0, cg, -sg], [0.0, sg, cg]])
     ry = jnp.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])
-    return rz @ rx @ ry
+    return unrolled.matmul(unrolled.matmul(rz, rx), ry)
 
 
 def rate_matrix(e):
@@ -68,11 +68,11 @@ def phi(e, e_dot):
 
 def rates(e, omega):
     """(3,) e_dot from the angular velocity omega (3,) [rad/s] (eq. 11 inverted)."""
-    return unrolled.inv3(rate_matrix(e)) @ omega
+    return unrolled.matmul(unrolled.inv3(rate_matrix(e)), omega)
 
 
 def accel_map(e, omega):
     """e_ddot = M @ omega_dot + m (eq. 12 inverted): returns (M (3, 3), m (3,))."""
     E = rate_matrix(e)
     M = unrolled.inv3(E)
-    return M, -M @ phi(e, M @ omega)
+    return M, -unrolled.matmul(M, phi(e, unrolled.matmul(M, omega)))

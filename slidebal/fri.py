@@ -26,6 +26,7 @@ import jax.numpy as jnp
 
 from slidebal.dynamics import GRAVITY
 from slidebal.kinematics import Kinematics
+from slidebal.qp.unrolled import einsum, matmul
 
 
 class Affine(NamedTuple):
@@ -39,9 +40,9 @@ def _angular_momentum_rate(kin: Kinematics, inertia):
     """Hdot_i = I_i wdot_i + w_i x I_i w_i of the links above the stance foot, affine in qddot:
     rows (L-1, 3, n), const (L-1, 3) [N m]."""
     I = inertia[1:]
-    omega = jnp.einsum("lin,n->li", kin.ang_jac[1:], kin.qdot)
-    rows = jnp.einsum("lij,ljn->lin", I, kin.ang_jac[1:])
-    const = jnp.einsum("lij,lj->li", I, kin.ang_bias[1:]) + jnp.cross(omega, jnp.einsum("lij,lj->li", I, omega))
+    omega = einsum("lin,n->li", kin.ang_jac[1:], kin.qdot)
+    rows = einsum("lij,ljn->lin", I, kin.ang_jac[1:])
+    const = einsum("lij,lj->li", I, kin.ang_bias[1:]) + jnp.cross(omega, einsum("lij,lj->li", I, omega))
     return rows, const
 
 
@@ -54,8 +55,8 @@ def affine(kin: Kinematics, mass, inertia) -> Affine:
 
     def moment_rows(k, sign):  # horizontal axis k (0 = x, 1 = y); sign of the Hdot term
         other = 1 - k  # Hdot_y enters FRI_x, Hdot_x enters FRI_y
-        rows = (jnp.einsum("l,l,ln->n", m, p[:, k], acc_jac[:, 2])
-                - jnp.einsum("l,l,ln->n", m, p[:, 2], acc_jac[:, k])
+        rows = (einsum("l,l,ln->n", m, p[:, k], acc_jac[:, 2])
+                - einsum("l,l,ln->n", m, p[:, 2], acc_jac[:, k])
                 + sign * hdot_jac[:, other].sum(0))
         const = (jnp.sum(m * p[:, k] * (acc0[:, 2] + GRAVITY)) - jnp.sum(m * p[:, 2] * acc0[:, k])
                  + sign * hdot0[:, other].sum() + foot_weight * kin.com[0, k])
@@ -63,7 +64,7 @@ def affine(kin: Kinematics, mass, inertia) -> Affine:
 
     nx, nx0 = moment_rows(0, -1.0)
     ny, ny0 = moment_rows(1, +1.0)
-    fz = jnp.einsum("l,ln->n", m, acc_jac[:, 2])
+    fz = einsum("l,ln->n", m, acc_jac[:, 2])
     fz0 = jnp.sum(m * (acc0[:, 2] + GRAVITY)) + foot_weight
     return Affine(jnp.stack([nx, ny, fz]), jnp.stack([nx0, ny0, fz0]))
 
@@ -79,14 +80,14 @@ def yaw_moment(kin: Kinematics, mass, inertia):
     acc_jac, acc0 = kin.com_jac[1:, :2], kin.com_bias[1:, :2]  # (L-1, 2, n), (L-1, 2)
     hdot_jac, hdot0 = _angular_momentum_rate(kin, inertia)
     lever = jnp.stack([-r[:, 1], r[:, 0]], -1)  # (L-1, 2): M_z = sum m lever . a_xy
-    rows = jnp.einsum("l,lk,lkn->n", m, lever, acc_jac) + hdot_jac[:, 2].sum(0)
-    const = jnp.einsum("l,lk,lk->", m, lever, acc0) + hdot0[:, 2].sum()
+    rows = einsum("l,lk,lkn->n", m, lever, acc_jac) + hdot_jac[:, 2].sum(0)
+    const = einsum("l,lk,lk->", m, lever, acc0) + hdot0[:, 2].sum()
     return rows, const
 
 
 def point(aff: Affine, qddot):
     """(2,) [m] the FRI at joint accelerations qddot; and F_z [N]."""
-    v = aff.rows @ qddot + aff.const
+    v = matmul(aff.rows, qddot) + aff.const
     return v[:2] / v[2], v[2]
 
 

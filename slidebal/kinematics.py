@@ -26,6 +26,7 @@ import numpy as np
 
 from slidebal.model import LINKS
 from slidebal.params import JOINTS
+from slidebal.qp.unrolled import matmul
 
 N_LINKS = len(LINKS)
 JOINT_LINK = tuple(LINKS.index(j.body) for j in JOINTS)  # (n,) the link each joint moves
@@ -76,7 +77,7 @@ def scale_inertia(chain: Chain, mass_error, inertia_error) -> Chain:
 def _axis_angle(axis, angle):
     """(3,), () -> (3, 3) rotation about a unit axis (Rodrigues)."""
     k = jnp.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]], dtype=axis.dtype)
-    return jnp.eye(3, dtype=axis.dtype) + jnp.sin(angle) * k + (1.0 - jnp.cos(angle)) * (k @ k)
+    return jnp.eye(3, dtype=axis.dtype) + jnp.sin(angle) * k + (1.0 - jnp.cos(angle)) * matmul(k, k)
 
 
 class Frames(NamedTuple):
@@ -91,15 +92,20 @@ def forward(chain: Chain, q) -> Frames:
     pos, rot = jnp.zeros(3, q.dtype), jnp.eye(3, dtype=q.dtype)
     link_pos, link_rot, anchors, axes = [], [], [None] * len(q), [None] * len(q)
     for i in range(N_LINKS):
-        pos, rot = pos + rot @ chain.body_pos[i], rot @ chain.body_rot[i]
+        pos, rot = pos + matmul(rot, chain.body_pos[i]), matmul(rot, chain.body_rot[i])
         for j in (j for j, link in enumerate(JOINT_LINK) if link == i):
-            axis, anchor = rot @ chain.joint_axis[j], pos + rot @ chain.joint_pos[j]
+            axis, anchor = matmul(rot, chain.joint_axis[j]), pos + matmul(rot, chain.joint_pos[j])
             turn = _axis_angle(axis, q[j])
-            rot, pos = turn @ rot, anchor + turn @ (pos - anchor)
+            rot, pos = matmul(turn, rot), anchor + matmul(turn, pos - anchor)
             anchors[j], axes[j] = anchor, axis
         link_pos.append(pos)
         link_rot.append(rot)
     return Frames(jnp.stack(link_pos), jnp.stack(link_rot), jnp.stack(anchors), jnp.stack(axes))
+
+
+def link_coms(chain: Chain, f: Frames):
+    """(L, 3) link COM positions, world."""
+    return f.pos + jnp.sum(f.rot * chain.com[:, None, :], axis=-1)  # rot_l @ com_l, summed as in matmul
 
 
 def _ancestry(dtype):
@@ -134,11 +140,11 @@ class Kinematics(NamedTuple):
 def _positions_and_jacobians(chain: Chain, q):
     f = forward(chain, q)
     moves = _ancestry(q.dtype)  # (L, n)
-    com = f.pos + jnp.einsum("lij,lj->li", f.rot, chain.com)
+    com = link_coms(chain, f)
     com_jac = jax.vmap(lambda mv, p: point_jacobian(f, mv, p))(moves, com)  # (L, 3, n)
     ang_jac = f.axis.T[None, :, :] * moves[:, None, :]  # (L, 3, n)
     torso, swing = LINKS.index("torso"), LINKS.index("swing_foot")
-    pelvis = f.pos[torso] + f.rot[torso] @ chain.pelvis
+    pelvis = f.pos[torso] + matmul(f.rot[torso], chain.pelvis)
     pelvis_jac = point_jacobian(f, moves[torso], pelvis)
     swing_jac = point_jacobian(f, moves[swing], f.pos[swing])
     return (f.rot, com, pelvis, f.pos[swing]), (com_jac, ang_jac, pelvis_jac, swing_jac)
@@ -149,7 +155,7 @@ def kinematics(chain: Chain, q, qdot) -> Kinematics:
 
     def velocities(q_):  # J(q_) qdot for every Jacobian
         _, jacs = _positions_and_jacobians(chain, q_)
-        return jax.tree.map(lambda J: J @ qdot, jacs)
+        return jax.tree.map(lambda J: matmul(J, qdot), jacs)
 
     (rot, com, pelvis, swing), jacs = _positions_and_jacobians(chain, q)
     _, biases = jax.jvp(velocities, (q,), (qdot,))

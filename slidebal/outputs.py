@@ -20,6 +20,7 @@ import jax.numpy as jnp
 
 from slidebal import euler
 from slidebal.kinematics import Kinematics
+from slidebal.qp.unrolled import einsum, matmul
 from slidebal.model import LINKS
 
 NAMES = ("com_x", "com_y", "body_z", "body_roll", "body_pitch", "body_yaw",
@@ -38,26 +39,26 @@ class Outputs(NamedTuple):
 def _orientation_rows(kin: Kinematics, link: int):
     """Euler angles, rates and their acceleration map for one link (eq. 11-13)."""
     e = euler.angles(kin.rot[link])
-    omega = kin.ang_jac[link] @ kin.qdot
+    omega = matmul(kin.ang_jac[link], kin.qdot)
     M, m = euler.accel_map(e, omega)
-    return e, M @ omega, M @ kin.ang_jac[link], M @ kin.ang_bias[link] + m
+    return e, matmul(M, omega), matmul(M, kin.ang_jac[link]), matmul(M, kin.ang_bias[link]) + m
 
 
 def outputs(kin: Kinematics, mass) -> Outputs:
     """mass: (L,) link masses [kg]."""
     w = mass / jnp.sum(mass)
-    com = w @ kin.com  # (3,) eq. 14
-    com_jac = jnp.einsum("l,lij->ij", w, kin.com_jac)
-    com_bias = w @ kin.com_bias
+    com = matmul(w, kin.com)  # (3,) eq. 14
+    com_jac = einsum("l,lij->ij", w, kin.com_jac)
+    com_bias = matmul(w, kin.com_bias)
     body = _orientation_rows(kin, TORSO)
     foot = _orientation_rows(kin, SWING_FOOT)
     y = jnp.concatenate([com[:2], kin.pelvis[2:], body[0], kin.swing_ankle, foot[0]])
     Psi = jnp.concatenate([com_jac[:2], kin.pelvis_jac[2:], body[2], kin.swing_jac, foot[2]])
     Psi_const = jnp.concatenate([com_bias[:2], kin.pelvis_bias[2:], body[3], kin.swing_bias, foot[3]])
-    ydot = Psi @ kin.qdot
+    ydot = matmul(Psi, kin.qdot)
     return Outputs(y, ydot, Psi, Psi_const)
 
 
 def whole_com(kin: Kinematics, mass):
     """(3,) whole-body COM [m]."""
-    return (mass / jnp.sum(mass)) @ kin.com
+    return matmul(mass / jnp.sum(mass), kin.com)

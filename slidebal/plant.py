@@ -116,7 +116,7 @@ def root_wrench(d) -> tuple[jax.Array, jax.Array, jax.Array]:
     qfrc = d.qfrc_constraint[:N_FREE_V]
     quat = d.qpos[3:7]
     rot = _quat_to_mat(quat)
-    return qfrc[:3], rot @ qfrc[3:6], d.qpos[:3]
+    return qfrc[:3], unrolled.matmul(rot, qfrc[3:6]), d.qpos[:3]
 
 
 def _quat_to_mat(q):
@@ -135,7 +135,7 @@ def _shank(qpos):
     rx = jnp.array([[1.0, 0.0, 0.0], [0.0, jnp.cos(roll), -jnp.sin(roll)], [0.0, jnp.sin(roll), jnp.cos(roll)]])
     ry = jnp.array([[jnp.cos(pitch), 0.0, jnp.sin(pitch)], [0.0, 1.0, 0.0], [-jnp.sin(pitch), 0.0, jnp.cos(pitch)]])
     foot = _quat_to_mat(qpos[3:7])
-    return foot @ rx @ ry, foot, rx
+    return unrolled.matmul(unrolled.matmul(foot, rx), ry), foot, rx
 
 
 def _yaw_roll_pitch(r):
@@ -172,8 +172,8 @@ def controller_joints(qpos, qvel):
     yaw, roll_w, pitch_w = _yaw_roll_pitch(shank)
     # Shank angular velocity, world: foot's (its free joint's rate is in the foot's frame) + ankle
     # roll about the foot's x + ankle pitch about the rolled y; = yaw' z + roll' Rz x + pitch' Rz Rx y.
-    omega = foot @ (qvel[3:6] + jnp.array([qdot[0], 0.0, 0.0]) + rx @ jnp.array([0.0, qdot[1], 0.0]))
+    omega = unrolled.matmul(foot, qvel[3:6] + jnp.array([qdot[0], 0.0, 0.0]) + rx[:, 1] * qdot[1])
     c, s = jnp.cos(yaw), jnp.sin(yaw)
     axes = jnp.array([[0.0, c, -s * jnp.cos(roll_w)], [0.0, s, c * jnp.cos(roll_w)], [1.0, 0.0, jnp.sin(roll_w)]])
-    rates = unrolled.inv3(axes) @ omega  # (yaw', roll', pitch') rates
+    rates = unrolled.matmul(unrolled.inv3(axes), omega)  # (yaw', roll', pitch') rates
     return q.at[0].set(roll_w).at[1].set(pitch_w), qdot.at[0].set(rates[1]).at[1].set(rates[2])

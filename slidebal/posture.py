@@ -21,15 +21,15 @@ import numpy as np
 
 from slidebal import kinematics, outputs
 from slidebal.params import BipedParams
+from slidebal.qp.unrolled import matmul
 
 ROLL, PITCH, KNEE, HIP_FLEX, HIP_ADD = 0, 1, 2, 3, 4  # stance joint indices (params.JOINTS)
 NEWTON_STEPS = 12
 
 
 def _com_xy(chain, q):
-    f = kinematics.forward(chain, q)
-    com = f.pos + jnp.einsum("lij,lj->li", f.rot, chain.com)
-    return (chain.mass / jnp.sum(chain.mass)) @ com[:, :2]
+    com = kinematics.link_coms(chain, kinematics.forward(chain, q))
+    return matmul(chain.mass / jnp.sum(chain.mass), com[:, :2])
 
 
 def _solve_ankle(chain, q_of_ankle, target, ankle0):

@@ -66,6 +66,23 @@ def _along_path(cm, d, q, qdot, qddot, read, e=1e-4):
     return now, (after - before) / (2 * e), (after - 2 * now + before) / e**2
 
 
+def test_control_step_has_no_matrix_product_under_vmap(rest):
+    """The jax backend's control step (kinematics, dynamics, outputs, FRI, the condensed QP, the
+    sliding term and torques) has no dot_general under vmap: a batched dot is a GPU kernel of its own
+    (qp.unrolled.matmul). The QP solve between prepare and finish is the QP tests' business."""
+    ctx, _, _ = rest
+
+    def step(ctx, q, qdot):
+        kin, dyn = episode.quantities(ctx, q, qdot)
+        pr, qp = episode.prepare(ctx, kin, dyn, q)
+        return episode.finish(ctx, pr, qp, qp.q, True, sliding.initial_state(q), q, qdot, 0.002)
+
+    batch = jax.tree.map(lambda x: np.stack([x, x]), (ctx, ctx.q0, np.zeros(12)))
+    with jax.enable_x64(True):
+        hlo = jax.jit(jax.vmap(step)).lower(*batch).as_text()
+    assert "dot_general" not in hlo
+
+
 def test_full_and_condensed_qp_agree_with_clarabel(steps):
     with jax.enable_x64(True):
         for ctx, pr, qp in steps:

@@ -50,3 +50,31 @@ def test_no_linear_algebra_library_call_is_left():
     assert not library & _primitives(jax.make_jaxpr(jax.vmap(unrolled.solve_spd))(H, b).jaxpr)
     assert not library & _primitives(jax.make_jaxpr(jax.vmap(unrolled.inv3))(A).jaxpr)
     assert library & _primitives(jax.make_jaxpr(jax.vmap(jnp.linalg.solve))(H, b).jaxpr)
+
+
+@pytest.mark.parametrize("a_shape, b_shape", [((3, 4), (4, 5)), ((3, 4), (4,)), ((4,), (4, 5)), ((4,), (4,)),
+                                              ((7, 3, 3), (7, 3, 3)), ((7, 3, 12), (12,))])
+def test_matmul_equals_numpys(a_shape, b_shape):
+    rng = np.random.default_rng(2)
+    a, b = rng.standard_normal(a_shape), rng.standard_normal(b_shape)
+    np.testing.assert_allclose(unrolled.matmul(a, b), a @ b, rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("spec, shapes", [
+    ("lij,ljk,lmk->lim", [(7, 3, 3)] * 3), ("l,lin,lim->nm", [(7,), (7, 3, 12), (7, 3, 12)]),
+    ("lin,n->li", [(7, 3, 12), (12,)]), ("l,lk,lk->", [(7,), (7, 2), (7, 2)]), ("ij,jk->ki", [(3, 4), (4, 5)])])
+def test_einsum_equals_numpys(spec, shapes):
+    rng = np.random.default_rng(3)
+    operands = [rng.standard_normal(s) for s in shapes]
+    np.testing.assert_allclose(unrolled.einsum(spec, *operands), np.einsum(spec, *operands), rtol=1e-12, atol=1e-12)
+
+
+def test_products_have_no_dot_under_vmap():
+    """matmul and einsum are a multiply and a sum under vmap, where `@` and jnp.einsum, the
+    controls, are a dot_general (a GEMM kernel of its own on a GPU)."""
+    A, x = jnp.ones((5, 3, 3)), jnp.ones((5, 3))
+    assert "dot_general" not in _primitives(jax.make_jaxpr(jax.vmap(unrolled.matmul))(A, A).jaxpr)
+    assert "dot_general" not in _primitives(jax.make_jaxpr(jax.vmap(unrolled.matmul))(A, x).jaxpr)
+    assert "dot_general" not in _primitives(jax.make_jaxpr(jax.vmap(lambda a: unrolled.einsum("ij,kj->ik", a, a)))(A).jaxpr)
+    assert "dot_general" in _primitives(jax.make_jaxpr(jax.vmap(jnp.matmul))(A, A).jaxpr)
+    assert "dot_general" in _primitives(jax.make_jaxpr(jax.vmap(lambda a: jnp.einsum("ij,kj->ik", a, a)))(A).jaxpr)

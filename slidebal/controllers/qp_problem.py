@@ -36,6 +36,7 @@ from slidebal.kinematics import Kinematics
 from slidebal.model import LINKS
 from slidebal.outputs import NAMES, Outputs
 from slidebal.qp.types import QP
+from slidebal.qp.unrolled import einsum, matmul
 
 SWING_FOOT = LINKS.index("swing_foot")
 SWING_Z = NAMES.index("swing_z")  # the swing ankle's height among the outputs
@@ -111,10 +112,10 @@ def _swing_floor_rows(ankle_rows, ankle_const, wdot_rows, wdot_const, pr: Proble
     wdot_const = the swing foot's angular acceleration about x and y ((2, m), (2,)); a centre at
     offset d from the ankle accelerates by  ankle + (wdot x d)_z + (omega x (omega x d))_z."""
     kin = pr.kin
-    d = lim.swing_spheres @ kin.rot[SWING_FOOT].T  # (4, 3) [m] ankle -> centre, world axes
-    omega = kin.ang_jac[SWING_FOOT] @ kin.qdot  # (3,) [rad/s]
+    d = matmul(lim.swing_spheres, kin.rot[SWING_FOOT].T)  # (4, 3) [m] ankle -> centre, world axes
+    omega = matmul(kin.ang_jac[SWING_FOOT], kin.qdot)  # (3,) [rad/s]
     z = kin.swing_ankle[2] + d[:, 2]  # (4,) [m]
-    zdot = kin.swing_jac[2] @ kin.qdot + jnp.cross(omega, d)[:, 2]  # (4,) [m/s]
+    zdot = matmul(kin.swing_jac[2], kin.qdot) + jnp.cross(omega, d)[:, 2]  # (4,) [m/s]
     rows = ankle_rows[None, :] + d[:, 1:2] * wdot_rows[0][None, :] - d[:, 0:1] * wdot_rows[1][None, :]
     const = ankle_const + d[:, 1] * wdot_const[0] - d[:, 0] * wdot_const[1] + jnp.cross(omega, jnp.cross(omega, d))[:, 2]
     T = lim.horizon
@@ -125,8 +126,8 @@ def _swing_floor_rows(ankle_rows, ankle_const, wdot_rows, wdot_const, pr: Proble
 
 def _horizontal_force(pr: Problem):
     """[F_x, F_y] of the floor on the stance foot, affine in qddot: sum_i m_i a_i (static foot)."""
-    rows = jnp.einsum("l,lkn->kn", pr.mass[1:], pr.kin.com_jac[1:, :2])
-    const = jnp.einsum("l,lk->k", pr.mass[1:], pr.kin.com_bias[1:, :2])
+    rows = einsum("l,lkn->kn", pr.mass[1:], pr.kin.com_jac[1:, :2])
+    const = einsum("l,lk->k", pr.mass[1:], pr.kin.com_bias[1:, :2])
     return rows, const
 
 
@@ -135,8 +136,8 @@ def condensed(pr: Problem, lim: Limits, w: Weights) -> QP:
     n = pr.q.shape[0]
     Psi, H = pr.out.Psi, pr.dyn.H
     r = pr.yddot_des - pr.out.Psi_const  # slack = r - Psi qddot
-    P = Psi.T @ (w.slack[:, None] * Psi) + H.T @ (w.torque[:, None] * H) + w.regularization * jnp.eye(n, dtype=H.dtype)
-    q = -Psi.T @ (w.slack * r) + H.T @ (w.torque * pr.dyn.bias)
+    P = matmul(Psi.T, w.slack[:, None] * Psi) + matmul(H.T, w.torque[:, None] * H) + w.regularization * jnp.eye(n, dtype=H.dtype)
+    q = -matmul(Psi.T, w.slack * r) + matmul(H.T, w.torque * pr.dyn.bias)
     aff = fri.affine(pr.kin, pr.mass, pr.dyn.inertia)
     fri_rows, fri_rhs = _fri_rows(aff.rows, aff.const, lim)
     f_rows, f_const = _horizontal_force(pr)
@@ -157,7 +158,7 @@ def feasible_fraction(G, h, lb, ub, x, dx):
     def ratio(room, rate):  # per row: how far along dx before the row binds
         return jnp.where(rate > 0, jnp.maximum(room, 0.0) / jnp.where(rate > 0, rate, 1.0), jnp.inf)
 
-    alphas = jnp.concatenate([ratio(h - G @ x, G @ dx), ratio(ub - x, dx), ratio(x - lb, -dx)])
+    alphas = jnp.concatenate([ratio(h - matmul(G, x), matmul(G, dx)), ratio(ub - x, dx), ratio(x - lb, -dx)])
     return jnp.clip(jnp.min(alphas), 0.0, 1.0)
 
 

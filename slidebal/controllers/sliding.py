@@ -77,7 +77,7 @@ class Command(NamedTuple):
 def finish(pr: Problem, qp: QP, qddot, state: SlidingState, q, qdot, g: SlidingGains, dt) -> tuple[Command, SlidingState]:
     """Torques for the plant from the QP's solution qddot (n,); qp is the step's condensed QP (its
     constraints bound the sliding correction)."""
-    tau = pr.dyn.H @ qddot + pr.dyn.bias
+    tau = unrolled.matmul(pr.dyn.H, qddot) + pr.dyn.bias
     q_err, qdot_err = q - state.q_nom, qdot - state.qdot_nom
     s = qdot_err + g.slope * q_err
     sat = jnp.clip(s / jnp.maximum(g.phi, 1e-9), -1.0, 1.0)
@@ -88,6 +88,6 @@ def finish(pr: Problem, qp: QP, qddot, state: SlidingState, q, qdot, g: SlidingG
     tau_fb = tau_fb * qp_problem.feasible_fraction(qp.G, qp.h, qp.lb, qp.ub, qddot, unrolled.solve_spd(pr.dyn.H, tau_fb))
     qdot_nom = state.qdot_nom + dt * qddot
     next_state = SlidingState(q_nom=state.q_nom + dt * qdot_nom, qdot_nom=qdot_nom)
-    ycont = pr.out.Psi @ qddot + pr.out.Psi_const
+    ycont = unrolled.matmul(pr.out.Psi, qddot) + pr.out.Psi_const
     tau_plant = jnp.clip(tau + tau_fb, -g.limits.torque, g.limits.torque)
     return Command(tau_plant, tau, ycont, pr.yddot_des - ycont), next_state

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 
 from slidebal.dynamics import GRAVITY, Dynamics
 from slidebal.outputs import Outputs
+from slidebal.qp.unrolled import matmul
 
 STANCE_ANKLE_ROLL, STANCE_ANKLE_PITCH = 0, 1  # joint indices (slidebal.params.JOINTS)
 
@@ -33,7 +34,7 @@ class StaticGains(NamedTuple):
 def torques(out: Outputs, dyn: Dynamics, mass, y_set, g: StaticGains, polygon, torque_limit):
     """(n,) [N m] joint torques. polygon: (4,) x_min, x_max, y_min, y_max [m] around the ankle."""
     force = g.kp * (y_set - out.y) - g.kd * out.ydot
-    tau = out.Psi.T @ force + dyn.gravity
+    tau = matmul(out.Psi.T, force) + dyn.gravity
     weight = jnp.sum(mass) * GRAVITY
     roll = jnp.clip(tau[STANCE_ANKLE_ROLL], polygon[2] * weight, polygon[3] * weight)
     pitch = jnp.clip(tau[STANCE_ANKLE_PITCH], -polygon[1] * weight, -polygon[0] * weight)

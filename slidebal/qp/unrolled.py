@@ -1,4 +1,4 @@
-"""Small dense solves unrolled into elementwise operations, for batches.
+"""Small dense solves and products unrolled into elementwise operations, for batches.
 
 Under jax.vmap, jnp.linalg.solve, inv and cholesky become batched LAPACK calls on a CPU and
 cuSOLVER/cuBLAS calls on a GPU: one library kernel each (an LU, its pivots, two triangular
@@ -60,4 +60,31 @@ def inv3(A):
     products of A's columns, over det A."""
     a0, a1, a2 = A[:, 0], A[:, 1], A[:, 2]
     rows = jnp.stack([jnp.cross(a1, a2), jnp.cross(a2, a0), jnp.cross(a0, a1)])
-    return rows / jnp.dot(a0, rows[0])
+    return rows / jnp.sum(a0 * rows[0])
+
+
+def matmul(a, b):
+    """a @ b for small a (..., i, k) or (k,) and b (..., k, j) or (k,), as a multiply and a sum
+    over k. Under jax.vmap a matrix product is a batched dot, which XLA:GPU makes a GEMM kernel of
+    its own (a Triton fusion, autotuned when compiled) that reads and writes the whole batch; a
+    3 x 3 product of rotations is 27 multiply-adds, which this way fuse with the code around them."""
+    if jnp.ndim(b) == 1:
+        return jnp.sum(a * b, axis=-1)
+    if jnp.ndim(a) == 1:
+        return jnp.sum(a[:, None] * b, axis=-2)
+    return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
+
+
+def einsum(spec, *operands):
+    """jnp.einsum(spec, *operands) for small operands, as matmul does it: one broadcast product,
+    summed over the indices the output drops (no index may repeat within an operand)."""
+    terms, output = spec.replace(" ", "").split("->")
+    terms = terms.split(",")
+    order = list(output) + [c for c in dict.fromkeys("".join(terms)) if c not in output]
+    product = 1
+    for term, x in zip(terms, operands, strict=True):
+        assert len(set(term)) == len(term), f"einsum: index repeated within {term!r}"
+        ranked = sorted(term, key=order.index)
+        x = jnp.transpose(x, [term.index(c) for c in ranked])
+        product = product * jnp.reshape(x, [x.shape[ranked.index(c)] if c in term else 1 for c in order])
+    return jnp.sum(product, axis=tuple(range(len(output), len(order))))

@@ -139,7 +139,7 @@ def finish(ctx: Context, pr: Problem, qp, qddot, solved, state: sliding.SlidingS
     fri_xy, fz = fri.point(fri.affine(pr.kin, ctx.chain.mass, pr.dyn.inertia), qddot_model)
     # The static controller's output accelerations are the model's for its torques (the sliding
     # controller's QP, solved in a mixed batch anyway, is not its).
-    ycont = jnp.where(ctx.use_static, pr.out.Psi @ qddot_model + pr.out.Psi_const, cmd.ycont)
+    ycont = jnp.where(ctx.use_static, unrolled.matmul(pr.out.Psi, qddot_model) + pr.out.Psi_const, cmd.ycont)
     slack = jnp.where(ctx.use_static, 0.0, cmd.slack)
     return tau, next_state, StepInfo(fri_xy, fz, pr.yddot_des, ycont, slack, tau, ~ctx.use_static & ~solved)
 
