@@ -134,5 +134,5 @@ print(int(np.asarray(solve(*sharded).iterations).max()))
 
 @pytest.mark.parametrize("controllers, sliding", [("mixed", 3), ("sliding", 6), ("static", 0)])
 def test_rollout_bench_batches_hold_the_controllers_asked_for(controllers, sliding):
-    chosen = sim_bench._cells(6, controllers)["controller"]
+    chosen = sim_bench.spread_cells(6, controllers)["controller"]
     assert np.sum(chosen == cell.CONTROLLERS.index("sliding")) == sliding

@@ -2,7 +2,8 @@
 
 import pytest
 
-from slidebal.qp.deviceless import loop_kernels
+from slidebal.qp.deviceless import loop_kernels, loops
+from slidebal.sim.deviceless import report
 
 # A loop body of two kernels on a batch of 1024 float32 problems, in XLA's optimized-HLO text form:
 # one reads G (29 x 12) and x (12) and writes G x (29); the other only slices row 3 of G.
@@ -48,3 +49,56 @@ def test_loop_kernels_count_results_operands_and_only_the_slices_of_a_sliced_ope
 def test_a_module_without_a_loop_is_refused():
     with pytest.raises(ValueError, match="no while loop"):
         loop_kernels(HLO.split("%body.9")[0])
+
+
+# An outer loop (a time step) whose body launches one kernel and a conditional; one branch runs an
+# inner loop (a solver) of one kernel, the other launches a kernel of its own. Outside: one kernel.
+NESTED = """HloModule jit_run, is_scheduled=true
+
+%fused_a (p.1: f32[8,1024]) -> f32[8,1024] {
+  %p.1 = f32[8,1024]{1,0} parameter(0)
+  ROOT %n.0 = f32[8,1024]{1,0} negate(%p.1)
+}
+
+%inner_body (t.2: (s32[], f32[8,1024])) -> (s32[], f32[8,1024]) {
+  %t.2 = (s32[], f32[8,1024]{1,0}) parameter(0)
+  %g.3 = f32[8,1024]{1,0} get-tuple-element(%t.2), index=1
+  %solver_fusion = f32[8,1024]{1,0} fusion(%g.3), kind=kLoop, calls=%fused_a
+}
+
+%solve_branch (t.4: (s32[], f32[8,1024])) -> (s32[], f32[8,1024]) {
+  %t.4 = (s32[], f32[8,1024]{1,0}) parameter(0)
+  %w.5 = (s32[], f32[8,1024]{1,0}) while(%t.4), condition=%cond, body=%inner_body
+}
+
+%skip_branch (t.6: (s32[], f32[8,1024])) -> (s32[], f32[8,1024]) {
+  %t.6 = (s32[], f32[8,1024]{1,0}) parameter(0)
+  %g.7 = f32[8,1024]{1,0} get-tuple-element(%t.6), index=1
+  %skip_fusion = f32[8,1024]{1,0} fusion(%g.7), kind=kLoop, calls=%fused_a
+}
+
+%outer_body (t.8: (s32[], f32[8,1024])) -> (s32[], f32[8,1024]) {
+  %t.8 = (s32[], f32[8,1024]{1,0}) parameter(0)
+  %g.9 = f32[8,1024]{1,0} get-tuple-element(%t.8), index=1
+  %step_fusion = f32[8,1024]{1,0} fusion(%g.9), kind=kLoop, calls=%fused_a
+  %c.10 = (s32[], f32[8,1024]{1,0}) conditional(%pred, %t.8, %t.8), true_computation=%solve_branch, false_computation=%skip_branch
+}
+
+ENTRY %main.11 (a.12: f32[8,1024]) -> f32[8,1024] {
+  %a.12 = f32[8,1024]{1,0} parameter(0)
+  %setup_fusion = f32[8,1024]{1,0} fusion(%a.12), kind=kLoop, calls=%fused_a
+  %w.13 = (s32[], f32[8,1024]{1,0}) while(%tuple), condition=%cond, body=%outer_body
+}
+"""
+
+
+def test_loops_nest_through_conditionals_and_count_each_pass_once():
+    outside, found = loops(NESTED)
+    assert [k.name for k in outside] == ["setup_fusion"]
+    assert [(loop.depth, loop.body, [k.name for k in loop.kernels]) for loop in found] == [
+        (0, "outer_body", ["step_fusion", "skip_fusion"]), (1, "inner_body", ["solver_fusion"])]
+    assert all(k.bytes == 2 * 8 * 1024 * 4 for k in outside + found[0].kernels)  # reads and writes (8, B) float32
+    lines = report(NESTED, batch=1024)
+    assert lines[0] == "4 kernels, 0 of them GEMM fusions"
+    assert lines[1:] == ["outside the loops: 1 kernels, 64 B/instance", "  loop outer_body, a pass: 2 kernels, 128 B/instance",
+                         "    loop inner_body, a pass: 1 kernels, 64 B/instance"]

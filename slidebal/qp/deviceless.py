@@ -57,13 +57,14 @@ class Kernel(NamedTuple):
 
 
 def compile_for_h100(fn, *arrays):
-    """(compiled executable, compile seconds) of jax.jit(fn) on arrays' shapes and dtypes, for one H100."""
+    """(compiled executable, compile seconds) of jax.jit(fn) on the shapes and dtypes of arrays (each
+    an array or a pytree of them), for one H100."""
     from jax.experimental import topologies
 
     topology = topologies.get_topology_desc(platform="cuda", target_config=H100_TARGET, topology="1x1x1")
     mesh = jax.sharding.Mesh(np.array(topology.devices), ("device",))
     replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
-    lowered = jax.jit(fn).lower(*[jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=replicated) for a in arrays])
+    lowered = jax.jit(fn).lower(*jax.tree.map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=replicated), arrays))
     start = time.perf_counter()
     compiled = lowered.compile()
     return compiled, time.perf_counter() - start
@@ -97,15 +98,11 @@ def _operand_bytes(fused: str) -> int:
     return total
 
 
-def loop_kernels(hlo: str) -> list[Kernel]:
-    """The kernels of the first while loop's body of an optimized XLA:GPU HLO module (one
-    iteration of a solver's loop), with their traffic."""
-    computations = _computations(hlo)
-    body = re.search(r"while\(.*?body=%?([\w.\-]+)", hlo)
-    if body is None:
-        raise ValueError("the HLO module has no while loop")
+def _kernels(computations: dict[str, str], name: str) -> list[Kernel]:
+    """The kernels (fusions and library calls) that the computation `name` launches itself, with
+    their traffic; not those of the loops and branches it runs."""
     kernels = []
-    for line in computations[body.group(1)].split("\n")[1:]:
+    for line in computations[name].split("\n")[1:]:
         op = re.match(r"\s*(?:ROOT )?%?([\w.\-]+) = (.*?) (fusion|custom-call)\(", line)
         if not op:
             continue
@@ -113,6 +110,54 @@ def loop_kernels(hlo: str) -> list[Kernel]:
         reads = _operand_bytes(computations[called.group(1)]) if called else 0
         kernels.append(Kernel(op.group(1), reads + _shape_bytes(op.group(2))))
     return kernels
+
+
+def loop_kernels(hlo: str) -> list[Kernel]:
+    """The kernels of the first while loop's body of an optimized XLA:GPU HLO module (one
+    iteration of a solver's loop), with their traffic."""
+    body = re.search(r"while\(.*?body=%?([\w.\-]+)", hlo)
+    if body is None:
+        raise ValueError("the HLO module has no while loop")
+    return _kernels(_computations(hlo), body.group(1))
+
+
+class Loop(NamedTuple):
+    depth: int  # loops around it
+    body: str  # its body's computation
+    kernels: list[Kernel]  # those one pass launches outside its inner loops
+
+
+def loops(hlo: str) -> tuple[list[Kernel], list[Loop]]:
+    """(the kernels the module launches outside any loop, its while loops outermost first in
+    program order), looking through conditionals' branches (each branch's kernels are counted as
+    if both ran)."""
+    computations = _computations(hlo)
+    found = []
+
+    def visit(name, depth):  # -> the kernels of `name` and of its branches, its loops appended to found
+        kernels = _kernels(computations, name)
+        for line in computations[name].split("\n")[1:]:
+            body = re.search(r" while\(.*?body=%?([\w.\-]+)", line)
+            if body:
+                loop = Loop(depth, body.group(1), [])
+                found.append(loop)
+                loop.kernels.extend(visit(loop.body, depth + 1))
+            branches = re.search(r" conditional\(.*?(?:true_computation=%?([\w.\-]+), false_computation=%?([\w.\-]+)"
+                                 r"|branch_computations=\{([^}]*)\})", line)
+            if branches:
+                names = branches.group(3).split(",") if branches.group(3) else branches.group(1, 2)
+                for branch in names:
+                    kernels += visit(branch.strip().lstrip("%"), depth)
+        return kernels
+
+    entry = re.search(r"^ENTRY %?([\w.\-]+)", hlo, re.M).group(1)
+    return visit(entry, 0), found
+
+
+def gemm_fusions(hlo: str) -> int:
+    """How many of the module's fusions are GEMMs (XLA:GPU's Triton GEMM fusions, each autotuned
+    when compiled on a GPU)."""
+    return len(re.findall(r'"kind":"__triton_nested_gemm_fusion"', hlo))
 
 
 def _solver_problem(solver: str, batch: int, n: int, m: int, dtype: str):

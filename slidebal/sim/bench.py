@@ -27,7 +27,7 @@ from slidebal.simulator import SETTING_CHOICES, Settings
 CONTROLLER_MIXES = ("mixed", "sliding", "static")
 
 
-def _cells(batch: int, controllers: str = "mixed") -> dict[str, np.ndarray]:
+def spread_cells(batch: int, controllers: str = "mixed") -> dict[str, np.ndarray]:
     """A spread of displacements inside and outside the foot, with both controllers alternating
     ("mixed": every control step solves the QP batch) or all of one ("sliding"; "static": the
     batch skips the QP)."""
@@ -43,7 +43,7 @@ def measure(batch: int, dtype: str, duration: float, qp_solver: str = "fixed", c
     from slidebal.devices import shard
 
     settings = Settings(duration=duration, dtype=dtype, qp_solver=qp_solver)
-    cells = shard(_cells(batch, controllers))
+    cells = shard(spread_cells(batch, controllers))
     t0 = time.perf_counter()
     jax.block_until_ready(rollout_jax.rollout(cells, settings))
     first = time.perf_counter() - t0

@@ -163,6 +163,11 @@ def rollout(cells, settings: Settings, p: BipedParams = BipedParams(), keep_trac
     if settings.qp_solver == "pallas" and jax.default_backend() != "gpu":
         raise InputError(f"settings.qp_solver = \"pallas\" runs on a CUDA GPU, and JAX's backend here is "
                          f"{jax.default_backend()}: set qp_solver = \"fixed\" (the default)")
-    p = dataclasses.replace(p, timestep=settings.sim_dt)
     with jax.enable_x64(settings.dtype == "float64"):
-        return _program(settings, p, keep_trace)(dict(cells))
+        return program(settings, p, keep_trace)(dict(cells))
+
+
+def program(settings: Settings, p: BipedParams = BipedParams(), keep_trace: bool = False):
+    """The jitted function of cells -> (metrics, trace) that `rollout` runs (call it, or lower it,
+    under jax.enable_x64 for float64)."""
+    return _program(settings, dataclasses.replace(p, timestep=settings.sim_dt), keep_trace)

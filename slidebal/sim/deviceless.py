@@ -1,0 +1,53 @@
+"""The sweep's compiled program for an H100, on a machine without a GPU: the closed loop of
+`slidebal bench rollout` (rollout_jax.program on its cells) compiled by slidebal.qp.deviceless,
+then its kernels read off the optimized HLO: how many the program has, how many are GEMMs (each
+autotuned when compiled on a GPU), and for each loop the kernels and bytes per instance of one
+pass. Kernel launches set the pace of a control step where the batch leaves the GPU far from
+full; run times are for a GPU. Needs JAX's CUDA plugin (slidebal.qp.deviceless's docstring):
+
+    JAX_SKIP_CUDA_CONSTRAINTS_CHECK=1 PYTHONPATH=/opt/jaxcuda python -m slidebal.sim.deviceless --batch 3362 --dtype float64
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import jax
+
+from slidebal.qp import deviceless
+from slidebal.sim import bench, rollout_jax
+from slidebal.simulator import SETTING_CHOICES, Settings
+
+
+def report(hlo: str, batch: int) -> list[str]:
+    """Lines: the program's kernels and GEMM fusions, those outside its loops, and each loop's
+    kernels and bytes per instance a pass (indented by depth)."""
+    outside, loops = deviceless.loops(hlo)
+    kernels = len(outside) + sum(len(loop.kernels) for loop in loops)
+
+    def line(depth, name, ks):
+        return f"{'  ' * depth}{name}: {len(ks)} kernels, {sum(k.bytes for k in ks) / batch:,.0f} B/instance"
+
+    return ([f"{kernels} kernels, {deviceless.gemm_fusions(hlo)} of them GEMM fusions", line(0, "outside the loops", outside)]
+            + [line(loop.depth + 1, f"loop {loop.body}, a pass", loop.kernels) for loop in loops])
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m slidebal.sim.deviceless", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--batch", type=int, default=3362, help="instances (sweeps/basin.toml in one batch: 3362)")
+    parser.add_argument("--dtype", choices=("float32", "float64"), default="float64")
+    parser.add_argument("--duration", type=float, default=3.0, help="[s] episode length")
+    parser.add_argument("--qp-solver", default="fixed", choices=SETTING_CHOICES["qp_solver"])
+    parser.add_argument("--controllers", default="mixed", choices=bench.CONTROLLER_MIXES)
+    args = parser.parse_args(argv)
+    settings = Settings(duration=args.duration, dtype=args.dtype, qp_solver=args.qp_solver)
+    with jax.enable_x64(args.dtype == "float64"):
+        compiled, seconds = deviceless.compile_for_h100(rollout_jax.program(settings), bench.spread_cells(args.batch, args.controllers))
+    print(f"sweep program, B {args.batch}, {args.dtype}, {args.duration} s, qp {args.qp_solver}: "
+          f"compiled for an H100 in {seconds:.1f} s")
+    print("\n".join(report(compiled.as_text(), args.batch)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
