@@ -20,8 +20,8 @@ import jax.numpy as jnp
 
 from slidebal import euler
 from slidebal.kinematics import Kinematics
-from slidebal.qp.unrolled import einsum, matmul
 from slidebal.model import LINKS
+from slidebal.qp.unrolled import einsum, matmul
 
 NAMES = ("com_x", "com_y", "body_z", "body_roll", "body_pitch", "body_yaw",
          "swing_x", "swing_y", "swing_z", "swing_roll", "swing_pitch", "swing_yaw")

@@ -136,7 +136,8 @@ def condensed(pr: Problem, lim: Limits, w: Weights) -> QP:
     n = pr.q.shape[0]
     Psi, H = pr.out.Psi, pr.dyn.H
     r = pr.yddot_des - pr.out.Psi_const  # slack = r - Psi qddot
-    P = matmul(Psi.T, w.slack[:, None] * Psi) + matmul(H.T, w.torque[:, None] * H) + w.regularization * jnp.eye(n, dtype=H.dtype)
+    P = (matmul(Psi.T, w.slack[:, None] * Psi) + matmul(H.T, w.torque[:, None] * H)
+         + w.regularization * jnp.eye(n, dtype=H.dtype))
     q = -matmul(Psi.T, w.slack * r) + matmul(H.T, w.torque * pr.dyn.bias)
     aff = fri.affine(pr.kin, pr.mass, pr.dyn.inertia)
     fri_rows, fri_rhs = _fri_rows(aff.rows, aff.const, lim)

@@ -64,7 +64,8 @@ def compile_for_h100(fn, *arrays):
     topology = topologies.get_topology_desc(platform="cuda", target_config=H100_TARGET, topology="1x1x1")
     mesh = jax.sharding.Mesh(np.array(topology.devices), ("device",))
     replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
-    lowered = jax.jit(fn).lower(*jax.tree.map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=replicated), arrays))
+    shapes = jax.tree.map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=replicated), arrays)
+    lowered = jax.jit(fn).lower(*shapes)
     start = time.perf_counter()
     compiled = lowered.compile()
     return compiled, time.perf_counter() - start

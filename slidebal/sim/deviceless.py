@@ -28,7 +28,8 @@ def report(hlo: str, batch: int) -> list[str]:
     def line(depth, name, ks):
         return f"{'  ' * depth}{name}: {len(ks)} kernels, {sum(k.bytes for k in ks) / batch:,.0f} B/instance"
 
-    return ([f"{kernels} kernels, {deviceless.gemm_fusions(hlo)} of them GEMM fusions", line(0, "outside the loops", outside)]
+    return ([f"{kernels} kernels, {deviceless.gemm_fusions(hlo)} of them GEMM fusions",
+             line(0, "outside the loops", outside)]
             + [line(loop.depth + 1, f"loop {loop.body}, a pass", loop.kernels) for loop in loops])
 
 
@@ -42,7 +43,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     settings = Settings(duration=args.duration, dtype=args.dtype, qp_solver=args.qp_solver)
     with jax.enable_x64(args.dtype == "float64"):
-        compiled, seconds = deviceless.compile_for_h100(rollout_jax.program(settings), bench.spread_cells(args.batch, args.controllers))
+        cells = bench.spread_cells(args.batch, args.controllers)
+        compiled, seconds = deviceless.compile_for_h100(rollout_jax.program(settings), cells)
     print(f"sweep program, B {args.batch}, {args.dtype}, {args.duration} s, qp {args.qp_solver}: "
           f"compiled for an H100 in {seconds:.1f} s")
     print("\n".join(report(compiled.as_text(), args.batch)))
