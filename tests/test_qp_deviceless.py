@@ -53,7 +53,20 @@ def test_a_module_without_a_loop_is_refused():
 
 # An outer loop (a time step) whose body launches one kernel and a conditional; one branch runs an
 # inner loop (a solver) of one kernel, the other launches a kernel of its own. Outside: one kernel.
+# The solver's kernel names its source (a stack frame of the tables at the top).
 NESTED = """HloModule jit_run, is_scheduled=true
+
+FileNames
+1 "/work/slidebal/qp/fixed.py"
+
+FunctionNames
+1 "_iterate.<locals>.iteration"
+
+FileLocations
+1 {file_name_id=1 function_name_id=1 line=3 end_line=3 column=1 end_column=9}
+
+StackFrames
+1 {file_location_id=1 parent_frame_id=1}
 
 %fused_a (p.1: f32[8,1024]) -> f32[8,1024] {
   %p.1 = f32[8,1024]{1,0} parameter(0)
@@ -63,7 +76,7 @@ NESTED = """HloModule jit_run, is_scheduled=true
 %inner_body (t.2: (s32[], f32[8,1024])) -> (s32[], f32[8,1024]) {
   %t.2 = (s32[], f32[8,1024]{1,0}) parameter(0)
   %g.3 = f32[8,1024]{1,0} get-tuple-element(%t.2), index=1
-  %solver_fusion = f32[8,1024]{1,0} fusion(%g.3), kind=kLoop, calls=%fused_a
+  %solver_fusion = f32[8,1024]{1,0} fusion(%g.3), kind=kLoop, calls=%fused_a, metadata={stack_frame_id=1}
 }
 
 %solve_branch (t.4: (s32[], f32[8,1024])) -> (s32[], f32[8,1024]) {
@@ -101,4 +114,4 @@ def test_loops_nest_through_conditionals_and_count_each_pass_once():
     lines = report(NESTED, batch=1024)
     assert lines[0] == "4 kernels, 0 of them GEMM fusions"
     assert lines[1:] == ["outside the loops: 1 kernels, 64 B/instance", "  loop outer_body, a pass: 2 kernels, 128 B/instance",
-                         "    loop inner_body, a pass: 1 kernels, 64 B/instance"]
+                         "    loop fixed.py:iteration, a pass: 1 kernels, 64 B/instance"]

@@ -22,7 +22,9 @@ operand in part otherwise, and blind to what the caches keep between kernels.
 from __future__ import annotations
 
 import argparse
+import collections
 import math
+import os
 import re
 import time
 from typing import NamedTuple
@@ -54,6 +56,7 @@ _SHAPE = re.compile(r"\b(f64|f32|s32|u32|pred|s8|u8)\[([0-9,]*)\]")
 class Kernel(NamedTuple):
     name: str
     bytes: int  # results + operands (module docstring)
+    source: str = ""  # the Python function it came from, "file.py:function" (_frames)
 
 
 def compile_for_h100(fn, *arrays):
@@ -99,9 +102,27 @@ def _operand_bytes(fused: str) -> int:
     return total
 
 
-def _kernels(computations: dict[str, str], name: str) -> list[Kernel]:
+def _frames(hlo: str) -> dict[int, str]:
+    """Stack frame id -> "file.py:function" of its innermost call, from the tables an optimized
+    module's text opens with (FileNames, FunctionNames, FileLocations, StackFrames)."""
+    def table(title, row):
+        block = re.search(rf"^{title}\n(.*?)(?:\n\n|\n(?=[A-Z%]))", hlo, re.M | re.S)
+        return {int(m.group(1)): m.groups()[1:] for m in re.finditer(row, block.group(1), re.M)} if block else {}
+
+    files = table("FileNames", r'^(\d+) "([^"]*)"')
+    functions = table("FunctionNames", r'^(\d+) "([^"]*)"')
+    locations = table("FileLocations", r"^(\d+) \{file_name_id=(\d+) function_name_id=(\d+)")
+    frames = table("StackFrames", r"^(\d+) \{file_location_id=(\d+)")
+    names = {}
+    for frame, (location,) in frames.items():
+        file, function = locations[int(location)]
+        names[frame] = f"{os.path.basename(files[int(file)][0])}:{functions[int(function)][0].split('.')[-1]}"
+    return names
+
+
+def _kernels(computations: dict[str, str], name: str, frames: dict[int, str]) -> list[Kernel]:
     """The kernels (fusions and library calls) that the computation `name` launches itself, with
-    their traffic; not those of the loops and branches it runs."""
+    their traffic and source (frames: _frames); not those of the loops and branches it runs."""
     kernels = []
     for line in computations[name].split("\n")[1:]:
         op = re.match(r"\s*(?:ROOT )?%?([\w.\-]+) = (.*?) (fusion|custom-call)\(", line)
@@ -109,7 +130,9 @@ def _kernels(computations: dict[str, str], name: str) -> list[Kernel]:
             continue
         called = re.search(r"calls=%?([\w.\-]+)", line)
         reads = _operand_bytes(computations[called.group(1)]) if called else 0
-        kernels.append(Kernel(op.group(1), reads + _shape_bytes(op.group(2))))
+        frame = re.search(r"stack_frame_id=(\d+)", line)
+        source = frames.get(int(frame.group(1)), "") if frame else ""
+        kernels.append(Kernel(op.group(1), reads + _shape_bytes(op.group(2)), source))
     return kernels
 
 
@@ -119,7 +142,7 @@ def loop_kernels(hlo: str) -> list[Kernel]:
     body = re.search(r"while\(.*?body=%?([\w.\-]+)", hlo)
     if body is None:
         raise ValueError("the HLO module has no while loop")
-    return _kernels(_computations(hlo), body.group(1))
+    return _kernels(_computations(hlo), body.group(1), _frames(hlo))
 
 
 class Loop(NamedTuple):
@@ -127,16 +150,22 @@ class Loop(NamedTuple):
     body: str  # its body's computation
     kernels: list[Kernel]  # those one pass launches outside its inner loops
 
+    @property
+    def source(self) -> str:
+        """The functions most of its kernels come from (an optimized module's loop names say nothing)."""
+        common = collections.Counter(k.source for k in self.kernels if k.source).most_common(2)
+        return ", ".join(name for name, _ in common)
+
 
 def loops(hlo: str) -> tuple[list[Kernel], list[Loop]]:
     """(the kernels the module launches outside any loop, its while loops outermost first in
     program order), looking through conditionals' branches (each branch's kernels are counted as
     if both ran)."""
-    computations = _computations(hlo)
+    computations, frames = _computations(hlo), _frames(hlo)
     found = []
 
     def visit(name, depth):  # -> the kernels of `name` and of its branches, its loops appended to found
-        kernels = _kernels(computations, name)
+        kernels = _kernels(computations, name, frames)
         for line in computations[name].split("\n")[1:]:
             body = re.search(r" while\(.*?body=%?([\w.\-]+)", line)
             if body:

@@ -30,7 +30,7 @@ def report(hlo: str, batch: int) -> list[str]:
 
     return ([f"{kernels} kernels, {deviceless.gemm_fusions(hlo)} of them GEMM fusions",
              line(0, "outside the loops", outside)]
-            + [line(loop.depth + 1, f"loop {loop.body}, a pass", loop.kernels) for loop in loops])
+            + [line(loop.depth + 1, f"loop {loop.source or loop.body}, a pass", loop.kernels) for loop in loops])
 
 
 def main(argv=None) -> int:
