@@ -26,7 +26,7 @@ import numpy as np
 
 from slidebal.model import LINKS
 from slidebal.params import JOINTS
-from slidebal.qp.unrolled import matmul
+from slidebal.qp.unrolled import einsum, matmul
 
 N_LINKS = len(LINKS)
 JOINT_LINK = tuple(LINKS.index(j.body) for j in JOINTS)  # (n,) the link each joint moves
@@ -105,7 +105,7 @@ def forward(chain: Chain, q) -> Frames:
 
 def link_coms(chain: Chain, f: Frames):
     """(L, 3) link COM positions, world."""
-    return f.pos + jnp.sum(f.rot * chain.com[:, None, :], axis=-1)  # rot_l @ com_l, summed as in matmul
+    return f.pos + einsum("lij,lj->li", f.rot, chain.com)
 
 
 def _ancestry(dtype):
