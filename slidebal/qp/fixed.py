@@ -71,14 +71,14 @@ def _factor(pr: ipm.Problem, W, delta):
     """Factor of the reduced matrix H = P + G^T W_G G + diag(W_lb + W_ub + delta) (kkt.py) for
     row weights W (M, B)."""
     m, n = pr.G.shape[:2]
-    # one row's (W_i G_i) G_i^T at a time, not a sum over the row axis: XLA:CPU (jax 0.10.2)
-    # miscomputes that fused reduction for batches above about 2000, and with W_i applied last
-    # XLA hoists the loop-invariant G_i G_i^T, an (m, n, n, B) array, out of the iteration and
-    # reads it, 12 times G, every iteration
+    # G^T W_G G as one reduction over G's rows, with W_i applied first (applied last, XLA hoists
+    # the loop-invariant G_i G_i^T, an (m, n, n, B) array, out of the loop and reads it, 12 times
+    # G, every iteration). Summed one row at a time instead, G's rows are slices that XLA:GPU
+    # made, at the benchmark's size (B = 262144, float32), 28 kernels of their own in each pass
+    # of the 63 (this way: 33, compiled for an H100, slidebal.qp.deviceless)
     WG = W[:m, None] * pr.G  # (m, n, B)
     H = pr.P + jnp.eye(n, dtype=pr.P.dtype)[:, :, None] * (W[m:m + n] + W[m + n:] + delta)  # (n, n, B)
-    for i in range(m):
-        H = H + WG[i][:, None] * pr.G[i][None, :]
+    H = H + jnp.sum(WG[:, :, None] * pr.G[:, None, :], axis=0)
     return unrolled.cholesky(H)
 
 
