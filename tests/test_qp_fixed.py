@@ -27,12 +27,6 @@ def _infeasible(qp):  # each member's last row contradicts its first
 
 
 @pytest.fixture(scope="module")
-def x64():
-    with jax.enable_x64(True):
-        yield
-
-
-@pytest.fixture(scope="module")
 def problems():
     """FEASIBLE controller QPs, then ACTIVE_BOUNDS with a large q (several bounds active), float64."""
     qp = controller_qps(np.random.default_rng(0), FEASIBLE + ACTIVE_BOUNDS)

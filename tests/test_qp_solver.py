@@ -65,12 +65,6 @@ def _member(qp, i):
 
 
 @pytest.fixture(scope="module")
-def x64():
-    with jax.enable_x64(True):
-        yield
-
-
-@pytest.fixture(scope="module")
 def problems():
     """(kind of every member, the batch as float64 NumPy arrays)."""
     kinds, qps = [], []
