@@ -115,3 +115,11 @@ def test_loops_nest_through_conditionals_and_count_each_pass_once():
     assert lines[0] == "4 kernels, 0 of them GEMM fusions"
     assert lines[1:] == ["outside the loops: 1 kernels, 64 B/instance", "  loop outer_body, a pass: 2 kernels, 128 B/instance",
                          "    loop fixed.py:iteration, a pass: 1 kernels, 64 B/instance"]
+
+
+def test_each_loop_names_the_functions_it_moves_the_most_bytes_for():
+    lines = report(NESTED, batch=1024, sources=2)
+    assert lines[1:] == ["outside the loops: 1 kernels, 64 B/instance", "  ?: 1 kernels, 64 B/instance",
+                         "  loop outer_body, a pass: 2 kernels, 128 B/instance", "    ?: 2 kernels, 128 B/instance",
+                         "    loop fixed.py:iteration, a pass: 1 kernels, 64 B/instance",
+                         "      fixed.py:iteration: 1 kernels, 64 B/instance"]
