@@ -59,6 +59,10 @@
     </body>
   </worldbody>
 
+  <contact>
+    <exclude body1="stance_foot" body2="swing_foot"/>
+  </contact>
+
   <actuator>
     <general name="stance_ankle_roll" joint="stance_ankle_roll" ctrlrange="-80 80" ctrllimited="true"/>
     <general name="stance_ankle_pitch" joint="stance_ankle_pitch" ctrlrange="-150 150" ctrllimited="true"/>
