@@ -126,8 +126,9 @@ def build_spec(p: BipedParams = BipedParams(), floating: bool = True) -> mujoco.
                        _segment_inertia(ms, ls, p.shank.gyration, p.shank.radius))
     _add_capsule(sshank, "swing_shank_geom", 0, -ls, p.shank.radius)
     _add_foot(sshank, "swing_foot", (0, 0, -ls), p)
-    # The feet touch the floor only: without this the 4 x 4 sphere pairs of the two feet are 16 more
-    # contacts, which MJX carries in every step (64 of its 108 constraint rows) though they never touch.
+    # The feet touch the floor only: without this the two feet's 4 x 4 corner spheres are 16 more
+    # contacts, which MJX carries in every step (64 of its 108 constraint rows) though they touch
+    # only where two corners meet (docs/benchmarks.md, "The feet no longer collide with each other").
     spec.add_exclude(bodyname1="stance_foot", bodyname2="swing_foot")
 
     for j in p.joints:

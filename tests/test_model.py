@@ -106,10 +106,15 @@ def test_only_soles_and_floor_collide(plant, controller):
     colliding = {plant.geom(g).name for g in range(plant.ngeom)
                  if plant.geom_contype[g] or plant.geom_conaffinity[g]}
     assert colliding == {"floor", *CONTACTS}
-    # the soles touch the floor (contype & conaffinity), not each other (the floor is a plane)
+    # the soles touch the floor (contype & conaffinity), not each other (the feet are excluded)
     ids = {n: mujoco.mj_name2id(plant, mujoco.mjtObj.mjOBJ_GEOM, n) for n in colliding}
     for sole in CONTACTS:
         assert plant.geom_contype[ids[sole]] & plant.geom_conaffinity[ids["floor"]]
+    # MJX carries every candidate pair in every step: the 8 sphere-floor pairs alone (24 without
+    # the exclusion of the feet)
+    from slidebal._mjx_import import mjx
+
+    assert mjx.make_data(mjx.put_model(plant))._impl.contact.dist.shape == (len(CONTACTS),)
     # the welded controller model has no floor and never needs contacts
     assert "floor" not in {controller.geom(g).name for g in range(controller.ngeom)}
 
