@@ -38,8 +38,10 @@ def report(hlo: str, batch: int, sources: int = 0) -> list[str]:
         heaviest = sorted(by_source.items(), key=lambda item: -sum(k.bytes for k in item[1]))[:sources]
         return [line(depth, name, ks)] + [line(depth + 1, source, group) for source, group in heaviest]
 
-    return ([f"{kernels} kernels, {deviceless.gemm_fusions(hlo)} of them GEMM fusions", *block(0, "outside the loops", outside)]
-            + [text for loop in loops for text in block(loop.depth + 1, f"loop {loop.source or loop.body}, a pass", loop.kernels)])
+    lines = [f"{kernels} kernels, {deviceless.gemm_fusions(hlo)} of them GEMM fusions", *block(0, "outside the loops", outside)]
+    for loop in loops:
+        lines += block(loop.depth + 1, f"loop {loop.source or loop.body}, a pass", loop.kernels)
+    return lines
 
 
 def main(argv=None) -> int:
