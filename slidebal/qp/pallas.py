@@ -20,9 +20,8 @@ The iteration is fixed.py's: the same weights, reduced matrix (P + G^T W_G G + d
 added one at a time in order, where fixed.py sums them in one reduction: equal to rounding),
 Cholesky (right-looking: each entry starts from the data and loses one product at a time, in
 fixed.py's order), Mehrotra predictor-corrector, step lengths, SOLVED test, the rule that a
-member stops moving once solved or when a step is non-finite, and
-the loop's end once an iteration moves no member (fixed.while_moving), which a program decides
-for its own block: a block waits only for its slowest member (block 32: 11.8 passes of 15 on
+member stops moving once solved or when a step is non-finite, and the loop's end once an
+iteration moves no member (fixed.while_moving), which a program decides for its own block: a block waits only for its slowest member (block 32: 11.8 passes of 15 on
 average on 8192 random controller QPs in float32, where one loop over the whole batch runs all
 15; fixed.py's loop gets part of that back by a second phase on its last movers). Everything
 outside the loop is fixed.py's: equilibration, starting point, classification,

@@ -28,17 +28,21 @@ def report(hlo: str, batch: int, sources: int = 0) -> list[str]:
     outside, loops = deviceless.loops(hlo)
     kernels = len(outside) + sum(len(loop.kernels) for loop in loops)
 
+    def traffic(ks):  # [B] per instance
+        return sum(k.bytes for k in ks) / batch
+
     def line(depth, name, ks):
-        return f"{'  ' * depth}{name}: {len(ks)} kernels, {sum(k.bytes for k in ks) / batch:,.0f} B/instance"
+        return f"{'  ' * depth}{name}: {len(ks)} kernels, {traffic(ks):,.0f} B/instance"
 
     def block(depth, name, ks):
         by_source = collections.defaultdict(list)
         for k in ks:
             by_source[k.source or "?"].append(k)
-        heaviest = sorted(by_source.items(), key=lambda item: -sum(k.bytes for k in item[1]))[:sources]
+        heaviest = sorted(by_source.items(), key=lambda item: -traffic(item[1]))[:sources]
         return [line(depth, name, ks)] + [line(depth + 1, source, group) for source, group in heaviest]
 
-    lines = [f"{kernels} kernels, {deviceless.gemm_fusions(hlo)} of them GEMM fusions", *block(0, "outside the loops", outside)]
+    lines = [f"{kernels} kernels, {deviceless.gemm_fusions(hlo)} of them GEMM fusions",
+             *block(0, "outside the loops", outside)]
     for loop in loops:
         lines += block(loop.depth + 1, f"loop {loop.source or loop.body}, a pass", loop.kernels)
     return lines
