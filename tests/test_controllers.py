@@ -15,39 +15,36 @@ from slidebal.sim import cell, episode, rollout_cpu
 from slidebal.simulator import Settings
 
 
-@pytest.fixture(scope="module")
-def steps():
-    """Controller problems at a few states of a disturbed stance (float64)."""
+def _controller_problem(c, perturb=None):
+    """(ctx, problem, qp) of the controller of one cell's columns `c` at the cell's start
+    posture, moved by perturb(q0) -> (q, qdot) where given, else at rest (float64)."""
     p = BipedParams()
     with jax.enable_x64(True):
         context, prepare, _, _, _ = rollout_cpu._jitted(p)
         cm = model.controller_model(p)
-        cd = mujoco.MjData(cm)
-        rng = np.random.default_rng(0)
-        out = []
-        for dx, dy, mu in [(0.0, 0.0, 0.0), (0.1, 0.03, 0.3), (0.0, 0.07, 0.0), (0.2, -0.03, 0.05)]:
-            c = cell.defaults(1)
-            c["dx"][:], c["dy"][:], c["foot_friction"][:] = dx, dy, mu  # mu > 0: the foot's friction rows on
-            ctx = jax.tree.map(lambda x: x[0], context(c))
-            q = np.asarray(ctx.q0) + rng.normal(0, 0.02, 12)
-            qdot = rng.normal(0, 0.3, 12)
-            kin, dyn = capi.evaluate(cm, cd, q, qdot)
-            pr, qp = prepare(ctx, kin, dyn, q)
-            out.append((ctx, pr, qp))
+        ctx = jax.tree.map(lambda x: x[0], context(c))
+        q0 = np.asarray(ctx.q0)
+        q, qdot = perturb(q0) if perturb else (q0, np.zeros(12))
+        kin, dyn = capi.evaluate(cm, mujoco.MjData(cm), q, qdot)
+        return (ctx, *prepare(ctx, kin, dyn, q))
+
+
+@pytest.fixture(scope="module")
+def steps():
+    """Controller problems at a few states of a disturbed stance (float64)."""
+    rng = np.random.default_rng(0)
+    out = []
+    for dx, dy, mu in [(0.0, 0.0, 0.0), (0.1, 0.03, 0.3), (0.0, 0.07, 0.0), (0.2, -0.03, 0.05)]:
+        c = cell.defaults(1)
+        c["dx"][:], c["dy"][:], c["foot_friction"][:] = dx, dy, mu  # mu > 0: the foot's friction rows on
+        out.append(_controller_problem(c, lambda q0: (q0 + rng.normal(0, 0.02, 12), rng.normal(0, 0.3, 12))))
     return out
 
 
 @pytest.fixture(scope="module")
 def rest():
     """(ctx, problem, qp) of the sliding controller at the nominal posture, at rest (float64)."""
-    p = BipedParams()
-    with jax.enable_x64(True):
-        context, prepare, _, _, _ = rollout_cpu._jitted(p)
-        cm = model.controller_model(p)
-        ctx = jax.tree.map(lambda x: x[0], context(cell.defaults(1)))
-        q = np.asarray(ctx.q0)
-        kin, dyn = capi.evaluate(cm, mujoco.MjData(cm), q, np.zeros(12))
-        return (ctx, *prepare(ctx, kin, dyn, q))
+    return _controller_problem(cell.defaults(1))
 
 
 def _np(qp):
@@ -357,15 +354,12 @@ def test_static_controller_ankle_clip_matches_the_static_cop():
     """The clip bounds put the static CoP, (-tau_pitch, tau_roll) / (M g), on the polygon edges."""
     p = BipedParams()
     poly = np.array(p.support_polygon())
+    c = cell.defaults(1)
+    c["dx"][:], c["dy"][:] = 0.3, 0.1  # far outside: the virtual springs ask for large ankle torques
+    c["controller"][:] = 1
+    ctx, pr, _ = _controller_problem(c)
+    cm = model.controller_model(p)
     with jax.enable_x64(True):
-        context, prepare, _, _, _ = rollout_cpu._jitted(p)
-        c = cell.defaults(1)
-        c["dx"][:], c["dy"][:] = 0.3, 0.1  # far outside: the virtual springs ask for large ankle torques
-        c["controller"][:] = 1
-        ctx = jax.tree.map(lambda x: x[0], context(c))
-        cm = model.controller_model(p)
-        kin, dyn = capi.evaluate(cm, mujoco.MjData(cm), np.asarray(ctx.q0), np.zeros(12))
-        pr, _ = prepare(ctx, kin, dyn, np.asarray(ctx.q0))
         tau = static_jacobian.torques(pr.out, pr.dyn, ctx.chain.mass, ctx.y_set, ctx.static, ctx.polygon,
                                       ctx.sliding.limits.torque)
         weight = float(np.sum(cm.body_mass)) * 9.81
