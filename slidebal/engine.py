@@ -41,7 +41,7 @@ class Plan:
     backend: str  # resolved: jax | cpu
     cells: pd.DataFrame  # every cell of the sweep (grid.expand's columns)
     todo: pd.DataFrame  # the cells not stored yet
-    batch_size: int  # config.batch_size rounded up to a multiple of the local device count
+    batch_size: int  # config.batch_size, at most simulator.max_batch, rounded up to a multiple of the local device count
     store: ResultStore
 
     @property
@@ -63,7 +63,7 @@ def plan(config: str | pathlib.Path | Mapping, overrides: Mapping[str, Any] = {}
     store = ResultStore(cfg.out_dir)
     _check_resumable(cfg, store)
     todo = cells[~cells["cell_id"].isin(store.stored_ids())]
-    batch_size = grid.round_up(cfg.batch_size, devices.device_count())
+    batch_size = grid.round_up(min(cfg.batch_size, simulator.max_batch or cfg.batch_size), devices.device_count())
     return Plan(cfg, simulator, plants.resolve_backend(cfg.backend), cells, todo, batch_size, store)
 
 
@@ -171,11 +171,12 @@ def _timing(cells: int, stored: list[tuple[float, tuple]], sequential: bool) -> 
     """cells run, wall time [s], rate [cells/s], and (for sequential batches) the first batch's extra
     time over the median later batch, i.e. compilation [s]: over the later batches of the same
     choices where there are some (a batch of static-controller cells runs faster than one of
-    sliding ones), else over all later ones (then an upper bound)."""
+    sliding ones), else over all later ones (then an upper bound); 0 where the first batch was the
+    quicker (on the cpu backend episodes that fall early make batches differ more than compiling)."""
     seconds = [s for s, _ in stored]
     wall = sum(seconds)
     alike = [s for s, choices in stored[1:] if choices == stored[0][1]] or seconds[1:]
-    compile_s = seconds[0] - statistics.median(alike) if sequential and alike else None
+    compile_s = max(0.0, seconds[0] - statistics.median(alike)) if sequential and alike else None
     rate = cells / wall if wall > 0 else None
     return {"cells": cells, "batches": len(seconds), "wall_s": wall, "rate": rate, "compile_s": compile_s}
 

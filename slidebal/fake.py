@@ -119,6 +119,7 @@ class FakeSimulator:
     name = "fake"
     parameters = PARAMETERS
     metrics = METRICS
+    max_batch = None
 
     def __init__(self, backend: str = "jax"):
         self.backend = backend

@@ -71,6 +71,9 @@ class Simulator(Protocol):
     name: str
     parameters: tuple[Parameter, ...]
     metrics: tuple[str, ...]  # keys of `run`'s result, each an array of shape (B,)
+    # Most cells worth one `run` call (None: no limit). A finished call is stored and a cut-short one
+    # runs again whole, so a simulator that gains nothing from larger calls keeps them small.
+    max_batch: int | None
 
     def run(self, cells: Mapping[str, np.ndarray], settings: Settings) -> dict[str, np.ndarray]:
         """cells: every name of `parameters` -> (B,) array. Returns metric name -> (B,) array."""

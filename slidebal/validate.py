@@ -69,7 +69,7 @@ def check_qp(dtype: str = "float64", steps=QP_STEPS) -> Check:
     """JAX `solve_qp` in `dtype`, with the controller's options (episode.QP_OPTIONS), vs Clarabel
     (float64) on the sliding controller's QP at the initial posture (at rest) and after each
     number of plant steps of a cpu episode."""
-    from slidebal.sim.rollout_cpu import _jitted
+    from slidebal.sim.rollout_cpu import episode_functions
 
     settings = Settings()
     p = dataclasses.replace(BipedParams(), timestep=settings.sim_dt)
@@ -78,15 +78,15 @@ def check_qp(dtype: str = "float64", steps=QP_STEPS) -> Check:
     cd = mujoco.MjData(cm)
     objective_gaps, x_gaps = [], []
     with jax.enable_x64(True):
-        context, prepare, *_ = _jitted(p)
-        ctx = jax.tree.map(lambda x: x[0], context({k: np.asarray([v]) for k, v in cell_.items()}))
+        fn = episode_functions(p)
+        ctx = jax.tree.map(lambda x: x[0], fn.context({k: np.asarray([v]) for k, v in cell_.items()}))
         solve = jax.jit(lambda qp: solve_qp(*(None if a is None else a.astype(dtype) for a in qp),
                                             **episode.QP_OPTIONS))
         q0 = np.asarray(ctx.q0)
         states = [(q0, np.zeros_like(q0)), *_episode_states(cell_, steps, settings)]
         for q, qdot in states:
             kin, dyn = capi.evaluate(cm, cd, q, qdot)
-            _, qp = prepare(ctx, kin, dyn, q)
+            _, qp = fn.prepare(ctx, kin, dyn, q)
             qp = tuple(None if a is None else np.asarray(a) for a in qp)
             ours, ref = solve(qp), solve_reference(*qp)
             if int(ours.status) != Status.SOLVED or ref.status != Status.SOLVED:

@@ -20,13 +20,13 @@ def _controller_problem(c, perturb=None):
     posture, moved by perturb(q0) -> (q, qdot) where given, else at rest (float64)."""
     p = BipedParams()
     with jax.enable_x64(True):
-        context, prepare, _, _, _ = rollout_cpu._jitted(p)
+        fn = rollout_cpu.episode_functions(p)
         cm = model.controller_model(p)
-        ctx = jax.tree.map(lambda x: x[0], context(c))
+        ctx = jax.tree.map(lambda x: x[0], fn.context(c))
         q0 = np.asarray(ctx.q0)
         q, qdot = perturb(q0) if perturb else (q0, np.zeros(12))
         kin, dyn = capi.evaluate(cm, mujoco.MjData(cm), q, qdot)
-        return (ctx, *prepare(ctx, kin, dyn, q))
+        return (ctx, *fn.prepare(ctx, kin, dyn, q))
 
 
 @pytest.fixture(scope="module")
@@ -300,7 +300,7 @@ def test_world_com_setpoint_reads_the_plants_com_error_through_the_measured_foot
     near miss's, within 1 mm). "foot" (the paper's): the setpoint stays put in the model."""
     p = BipedParams()
     with jax.enable_x64(True):
-        context, _, _, _, _ = rollout_cpu._jitted(p)
+        context = rollout_cpu.episode_functions(p).context
         foot, world = (cell.scalars(dict(dy=0.05, com_setpoint=cell.COM_SETPOINTS.index(name))) for name in ("foot", "world"))
         cells = {k: np.asarray([foot[k], world[k]]) for k in foot}
         foot_ctx, world_ctx = (jax.tree.map(lambda x, i=i: x[i], context(cells)) for i in (0, 1))
@@ -331,13 +331,13 @@ def test_static_controllers_output_accelerations_are_what_its_torques_do_in_the_
     cm = model.controller_model(p)
     d = mujoco.MjData(cm)
     with jax.enable_x64(True):
-        context, _, finish, _, _ = rollout_cpu._jitted(p)
+        fn = rollout_cpu.episode_functions(p)
         for _, pr, qp in steps[:2]:
             c = cell.defaults(1)
             c["controller"][:] = cell.CONTROLLERS.index("static")
-            ctx = jax.tree.map(lambda x: x[0], context(c))
+            ctx = jax.tree.map(lambda x: x[0], fn.context(c))
             q, qdot = np.asarray(pr.q), np.asarray(pr.kin.qdot)
-            tau, _, info = finish(ctx, pr, qp, np.zeros(12), True, sliding.initial_state(pr.q), pr.q, pr.kin.qdot, 0.002)
+            tau, _, info = fn.finish(ctx, pr, qp, np.zeros(12), True, sliding.initial_state(pr.q), pr.q, pr.kin.qdot, 0.002)
             d.qpos[:], d.qvel[:], d.qfrc_applied[:] = q, qdot, np.asarray(tau)
             mujoco.mj_forward(cm, d)
 

@@ -29,7 +29,7 @@ def test_foot_slip_and_yaw_equal_the_free_joints_excursion():
     settings = Settings(duration=0.3, trace_every=1)
     p = dataclasses.replace(BipedParams(), timestep=settings.sim_dt)
     metrics, trace = rollout_cpu.episode_cpu(c, settings, p, keep_trace=True)
-    context = rollout_cpu._jitted(p)[0]
+    context = rollout_cpu.episode_functions(p).context
     ctx = jax.tree.map(lambda x: x[0], context({k: np.asarray([v]) for k, v in c.items()}))
     start = np.asarray(plant.initial_qpos(ctx.q0, p, ctx.cop0))
     slip = np.linalg.norm(trace.qpos[:, :2] - start[:2], axis=1).max()
@@ -76,7 +76,7 @@ def test_centre_of_pressure_is_read_in_the_foot_frame():
 @pytest.fixture(scope="module")
 def standing():
     """(context of the default cell, an observation of the biped standing at its setpoint)."""
-    context = rollout_cpu._jitted(BipedParams())[0]
+    context = rollout_cpu.episode_functions(BipedParams()).context
     with jax.enable_x64(True):
         ctx = jax.tree.map(lambda x: x[0], context(cell.defaults(1)))
     stand = episode.Observation(com=jnp.asarray(ctx.y_set[:3]), pelvis_z=ctx.pelvis_z0, foot_tilt_cos=1.0,

@@ -180,4 +180,16 @@ def test_compile_time_is_the_first_batch_over_later_batches_of_its_choices():
     assert timing["compile_s"] == pytest.approx(10.0 - 3.2) and timing["wall_s"] == pytest.approx(18.6)
     assert sweep._timing(20, [(10.0, sliding), (1.0, static)], sequential=True)["compile_s"] == pytest.approx(9.0)
     assert sweep._timing(10, [(10.0, sliding)], sequential=True)["compile_s"] is None
+    assert sweep._timing(30, [(1.0, sliding), (5.0, sliding), (6.0, sliding)], sequential=True)["compile_s"] == 0.0
     assert sweep._timing(30, stored[:3], sequential=False)["compile_s"] is None
+
+
+@pytest.mark.parametrize("backend", ["cpu", "jax"])
+def test_the_cpu_backend_keeps_its_calls_small_and_jax_takes_the_configs_batch(tmp_path, monkeypatch, backend):
+    """A GPU-sized batch on the cpu backend is cut to 4 cells per core, so a killed run loses one
+    small call; the jax backend takes the config's batch."""
+    from slidebal.sim import rollout_cpu
+
+    monkeypatch.setattr(rollout_cpu, "worker_count", lambda: 3)
+    planned = sweep.plan("sweeps/basin.toml", {"out": str(tmp_path / "out"), "backend": backend})
+    assert planned.batch_size == (12 if backend == "cpu" else 1681)

@@ -15,6 +15,7 @@ import dataclasses
 import functools
 import multiprocessing
 import os
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -32,15 +33,36 @@ from slidebal.sim.rollout_jax import Trace
 from slidebal.simulator import Settings
 
 
+class EpisodeFunctions(NamedTuple):
+    """An episode's JAX functions (jitted)."""
+
+    context: Callable  # (1,)-array cells -> the episode's context
+    initial: Callable  # (q0 (12,), cop (2,)) -> (19,) plant qpos (plant.initial_qpos)
+    joints: Callable  # plant (qpos, qvel) -> the controller's (q, qdot)
+    anchored: Callable  # (context, qpos) -> the context at the stance foot's current pose
+    prepare: Callable
+    finish: Callable
+    update: Callable
+    elastic: Callable  # QP -> the JAX solver's elastic-mode solution
+
+
 @functools.lru_cache(maxsize=4)
-def _jitted(p: BipedParams):
+def episode_functions(p: BipedParams) -> EpisodeFunctions:
+    """Compiled once per process and p. A function run outside jit (a loop closing over its
+    arguments, as initial_qpos's Newton solve) compiles again at every call, and every compiled
+    program keeps its memory mappings (65530 a process): calling one per episode made a long
+    sweep's workers fail after a few hundred episodes."""
     base = kinematics.chain_from_model(model.controller_model(p), jnp.float64)
-    context = jax.jit(lambda cells: episode.context(cells, p, base, jnp.float64))
-    prepare = jax.jit(episode.prepare)
-    finish = jax.jit(episode.finish)
-    update = jax.jit(episode.update, static_argnums=(7,))
-    elastic = jax.jit(lambda qp: solve_qp(*qp, **episode.QP_OPTIONS))
-    return context, prepare, finish, update, elastic
+    return EpisodeFunctions(
+        context=jax.jit(lambda cells: episode.context(cells, p, base, jnp.float64)),
+        initial=jax.jit(lambda q0, cop: plant.initial_qpos(q0, p, cop)),
+        joints=jax.jit(controller_joints),
+        anchored=jax.jit(episode.anchored),
+        prepare=jax.jit(episode.prepare),
+        finish=jax.jit(episode.finish),
+        update=jax.jit(episode.update, static_argnums=(7,)),
+        elastic=jax.jit(lambda qp: solve_qp(*qp, **episode.QP_OPTIONS)),
+    )
 
 
 def _solve(qp, elastic):
@@ -58,13 +80,13 @@ def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), 
     qp_log: a list to append each control step's condensed QP to (QP of float64 NumPy arrays)."""
     p = dataclasses.replace(p, timestep=settings.sim_dt)
     with jax.enable_x64(True):
-        context, prepare, finish, update, elastic = _jitted(p)
-        ctx = jax.tree.map(lambda x: x[0], context({k: np.asarray([v]) for k, v in cell.items()}))
+        fn = episode_functions(p)
+        ctx = jax.tree.map(lambda x: x[0], fn.context({k: np.asarray([v]) for k, v in cell.items()}))
         m = model.plant_model(p)
         d = mujoco.MjData(m)
         cm = model.scaled_controller_model(p, float(cell["mass_error"]), float(cell["inertia_error"]))
         cd = mujoco.MjData(cm)
-        d.qpos[:] = np.asarray(plant.initial_qpos(ctx.q0, p, ctx.cop0))
+        d.qpos[:] = np.asarray(fn.initial(ctx.q0, ctx.cop0))
         mujoco.mj_forward(m, d)
         ids = observe.Ids.of(m)
         state = episode.sliding.initial_state(ctx.q0)
@@ -73,22 +95,20 @@ def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), 
         n_control = int(round(settings.duration / dt))
         per_trace = max(1, settings.trace_every // settings.control_every)
         samples = []
-        joints = jax.jit(controller_joints)
-        anchored = jax.jit(episode.anchored)
         for k in range(n_control):
-            q, qdot = (np.asarray(x) for x in joints(d.qpos, d.qvel))
+            q, qdot = (np.asarray(x) for x in fn.joints(d.qpos, d.qvel))
             kin, dyn = capi.evaluate(cm, cd, q, qdot)
-            here = anchored(ctx, d.qpos)
-            pr, qp = prepare(here, kin, dyn, q)
+            here = fn.anchored(ctx, d.qpos)
+            pr, qp = fn.prepare(here, kin, dyn, q)
             if qp_log is not None:
                 qp_log.append(QP(*(None if a is None else np.asarray(a) for a in qp)))
-            x, solved = _solve(qp, elastic)
-            tau, state, info = finish(here, pr, qp, x, solved, state, q, qdot, dt)
+            x, solved = _solve(qp, fn.elastic)
+            tau, state, info = fn.finish(here, pr, qp, x, solved, state, q, qdot, dt)
             d.ctrl[:] = np.asarray(tau)
             for _ in range(settings.control_every):
                 mujoco.mj_step(m, d)
             obs = observe.observation(d, ids)
-            tally = update(tally, ctx, obs, info, q, (k + 1) * dt, dt, settings.com_tolerance)
+            tally = fn.update(tally, ctx, obs, info, q, (k + 1) * dt, dt, settings.com_tolerance)
             if keep_trace and (k + 1) % per_trace == 0:
                 samples.append(Trace(t=(k + 1) * dt, qpos=d.qpos.copy(), com=obs.com, cop=obs.cop, fri=info.fri,
                                      fz=info.fz, yddot_des=info.yddot_des, ycont=info.ycont, slack=info.slack,
@@ -99,6 +119,14 @@ def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), 
         metrics = {k: np.asarray(v).item() for k, v in result.items()}
         trace = Trace(*(np.stack([np.asarray(getattr(s, f)) for s in samples]) for f in Trace._fields)) if samples else None
         return metrics, trace
+
+
+EPISODES_PER_CALL_PER_WORKER = 4  # a sweep's calls on this backend (BipedSimulator.max_batch)
+
+
+def worker_count() -> int:
+    """Worker processes of a batch: one per core."""
+    return os.cpu_count() or 1
 
 
 def _worker(args):
@@ -129,7 +157,7 @@ def rollout(cells, settings: Settings, p: BipedParams = BipedParams(), workers: 
     """cells: name -> (B,) arrays. Returns name -> (B,) metric arrays, episodes run in parallel."""
     B = len(next(iter(cells.values())))
     rows = [{k: np.asarray(v)[i].item() for k, v in cells.items()} for i in range(B)]
-    workers = min(B, workers or os.cpu_count() or 1)
+    workers = min(B, workers or worker_count())
     if workers <= 1:
         results = [episode_cpu(r, settings, p)[0] for r in rows]
     else:

@@ -23,6 +23,17 @@ class BipedSimulator:
             raise ValueError(f"backend must be 'jax' or 'cpu', got {backend!r}")
         self.backend = backend
 
+    @property
+    def max_batch(self) -> int | None:
+        """On the cpu backend a few episodes per worker process: a call there is no faster for being
+        larger, and a killed run loses only the call in flight. On jax none: one compiled program
+        takes any batch, and a larger one fills the GPU better."""
+        if self.backend == "cpu":
+            from slidebal.sim import rollout_cpu
+
+            return rollout_cpu.EPISODES_PER_CALL_PER_WORKER * rollout_cpu.worker_count()
+        return None
+
     def run(self, cells: Mapping[str, np.ndarray], settings: Settings) -> dict[str, np.ndarray]:
         if self.backend == "cpu":
             from slidebal.sim import rollout_cpu
