@@ -57,3 +57,19 @@ def test_a_worker_killed_during_a_batch_costs_no_episode(cells):
     assert time.perf_counter() - started > 1.0, "the batch finished before the kill: lengthen it"
     assert rollout_cpu._pool(2) is not pool
     _assert_equal(result, reference)
+
+
+def test_a_workers_later_episodes_compile_nothing(cells):
+    """Every program an episode needs is compiled in its first: a program compiled again at each
+    episode kept its memory mappings, and after a few hundred episodes a worker hit the 65530 a
+    process may have (Linux)."""
+    def mappings():
+        with open(f"/proc/{os.getpid()}/maps") as f:
+            return sum(1 for _ in f)
+
+    one = {k: v[0].item() for k, v in cells.items()}
+    rollout_cpu.episode_cpu(one, SETTINGS)
+    before = mappings()
+    for dx in (0.03, 0.04, 0.06):
+        rollout_cpu.episode_cpu(one | {"dx": dx}, SETTINGS)
+    assert mappings() - before < 20
