@@ -1,5 +1,6 @@
 import json
 import math
+import pathlib
 
 import pandas as pd
 import pytest
@@ -10,6 +11,7 @@ from slidebal import fake, progress, store
 from slidebal.errors import InputError
 
 CELLS, BATCH = 30, 8  # the fake_sweep fixture's size
+BASIN = pathlib.Path(__file__).resolve().parent.parent / "sweeps" / "basin.toml"
 
 
 class Killed(Exception):
@@ -191,5 +193,5 @@ def test_the_cpu_backend_keeps_its_calls_small_and_jax_takes_the_configs_batch(t
     from slidebal.sim import rollout_cpu
 
     monkeypatch.setattr(rollout_cpu, "worker_count", lambda: 3)
-    planned = sweep.plan("sweeps/basin.toml", {"out": str(tmp_path / "out"), "backend": backend})
+    planned = sweep.plan(BASIN, {"out": str(tmp_path / "out"), "backend": backend})
     assert planned.batch_size == (12 if backend == "cpu" else 1681)
