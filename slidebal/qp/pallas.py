@@ -1,40 +1,42 @@
-"""`solve_qp_pallas`: solve_qp_fixed with all its iterations in one Pallas kernel (Triton, GPU).
+"""`solve_qp_pallas`: solve_qp_fixed with all its iterations in one Pallas kernel (Triton, GPU),
+a thread a member, the rows of C x <= d streamed.
 
-Why. solve_qp_fixed's iteration is elementwise over the batch, yet XLA splits it into some 60
-kernels per iteration that pass the batch's intermediates through GPU memory: about 35 KB per
-problem per iteration at the benchmark's shape (counted for an H100 by deviceless.py), so the
-iteration is bound by memory traffic. Here one pallas_call runs every iteration; a program solves
-a block of `block` members, reads its data once, and keeps its iterate on chip.
+Why. solve_qp_fixed's iteration is elementwise over the batch, yet XLA splits it into some 30
+kernels per iteration that pass the batch's intermediates through GPU memory (about 30 KB per
+problem per iteration at the benchmark's shape, slidebal.qp.deviceless), so the iteration is bound
+by memory traffic. Here one pallas_call runs every iteration.
 
-How, for Triton. A program's arrays are tiles with the block as their last axis: a vector of
-k entries per member is a (k, block) tile, a matrix (k, l, block). The small axes are padded to
-powers of 2 (Triton's tiles are), the padded rows absent and the padded variables fixed at 0.
-Triton has no indexing of a register tile, so entry k of a tile is read by a masked sum (`_pick`)
-and written by a select; the loops over rows and columns are lax.fori_loops whose bodies touch
-whole tiles, and G is read a row at a time from its block in memory (G_ref[k], cached) inside
-the loops over its rows. The kernel is then a few hundred tile operations, which Triton compiles
-in seconds (the first form of this kernel, one traced operation per scalar entry, some 35,000
-Triton operations, did not compile in 14 minutes: docs/benchmarks.md).
+How. A program solves `block` members; every value of a member is a (block,) vector, so that with
+`block` = 32 x warps a thread holds one member's values in its registers, and nothing crosses
+threads. What stays in registers is small: x and the direction (n each), the reduced matrix and
+its Cholesky factor (n (n + 1) / 2 entries, unrolled), and the sums the row passes accumulate.
+Everything indexed by a row of C x <= d (M = m + 2n rows: G's, then -x <= -lb, then x <= ub) lives
+in the block's memory and is streamed: an iteration is five passes over the rows (a fori_loop over
+G's rows, reading G[k] from the block, then the 2n bound rows unrolled), each reading a row's
+slack, multiplier and the per-row values that an earlier pass stored (the `_Scratch` outputs),
+so that G's row k is read three times an iteration and no (M,) vector is ever held whole.
 
-The iteration is fixed.py's: the same weights, reduced matrix (P + G^T W_G G + diagonal, G's rows
-added one at a time in order, where fixed.py sums them in one reduction: equal to rounding),
-Cholesky (right-looking: each entry starts from the data and loses one product at a time, in
-fixed.py's order), Mehrotra predictor-corrector, step lengths, SOLVED test, the rule that a
-member stops moving once solved or when a step is non-finite, and the loop's end once an
-iteration moves no member (fixed.while_moving), which a program decides for its own block: a block waits only for its slowest member (block 32: 11.8 passes of 15 on
-average on 8192 random controller QPs in float32, where one loop over the whole batch runs all
-15; fixed.py's loop gets part of that back by a second phase on its last movers). Everything
-outside the loop is fixed.py's: equilibration, starting point, classification,
-unscaling (fixed._solve with this loop). On the same inputs both agree to rounding (the sums
-over a tile's axis and the back substitution's order may differ from XLA's; on a GPU, Triton
-contracts products and sums into FMAs and divides to within 2 ulp in float32).
+The passes, for an iterate (x, s, z) (and t, w in the elastic mode):
+  A  residuals, row weights W and e, the SOLVED test's norms, G^T z, the reduced matrix
+     H = P + G^T W_G G + diag(W_lb + W_ub + delta) and C^T (W r + e r_c) of the predictor;
+     then H's Cholesky factor and the predictor's dx;
+  B  the predictor's ds, dz (dt, dw), its step length and the sums that give the complementarity
+     at that step (sum (s + a ds)(z + a dz) expanded in a);
+  C  the corrector's right-hand side C^T (W r + e r_c), then its dx from the same factor;
+  D  the corrector's ds, dz (dt, dw) and its step length;
+  E  the step, where the member moves.
+The arithmetic is fixed.py's (ipm.py's iteration), reordered only in its sums; the rule that a
+member stays at its first solved and at its last finite iterate, and the loop's end once an
+iteration moves none of the block's members (fixed.while_moving), are kept. Everything outside the
+loop is fixed.py's: equilibration, starting point, classification, unscaling (fixed._solve with
+this loop). One difference: a member moves when its direction and new x are finite; a new slack
+or multiplier that overflowed from finite values would not stop it (fixed.py tests them too).
 
-Scope: problems with at least one row of G, in the plain and the elastic mode. Float32 and
-float64 alike.
+Scope: problems with at least one row of G, in the plain and the elastic mode; float32 and float64.
 """
 
 from dataclasses import dataclass
-from functools import partial
+from functools import partial, reduce
 from typing import NamedTuple
 
 import jax
@@ -42,283 +44,343 @@ import jax.numpy as jnp
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as pltriton
 
-from slidebal.qp import fixed, ipm
+from slidebal.qp import fixed, ipm, unrolled
 from slidebal.qp.types import Solution
 
-# Throughout: n and m as in fixed.py, np and mp their padded sizes, `block` the members of one
-# program. fixed.py's stacked rows C x <= d (M = m + 2n: G's, then -x <= -lb, then x <= ub) are
-# held as _Rows of three tiles; ipm.Problem and ipm.Iterate hold tiles and _Rows (y and the
-# equalities absent: None).
+# Throughout: n variables, m rows of G, M = m + 2n rows of C x <= d; every array of a block has
+# the block's members as its last axis; "vector" below means a Python list of n (block,) arrays.
 
 
-class _Rows(NamedTuple):
-    g: jax.Array  # (mp, block) the rows of G
-    lo: jax.Array  # (np, block) the rows -x <= -lb
-    up: jax.Array  # (np, block) the rows x <= ub
-
-
-def _index(size, axis, ndim):  # iota along `axis` of a tile of `ndim` axes, broadcastable
-    shape = [1] * ndim
-    shape[axis] = size
-    return jax.lax.broadcasted_iota(jnp.int32, tuple(shape), axis)
-
-
-def _pick(tile, k, axis=0):
-    """Entry k (traced) along `axis` of a tile, the axis removed, by a masked sum."""
-    return jnp.sum(jnp.where(_index(tile.shape[axis], axis, tile.ndim) == k, tile, 0.0), axis=axis)
-
-
-def _put(tile, k, value):  # tile (k, ...) with entry k along axis 0 replaced by value (...)
-    return jnp.where(_index(tile.shape[0], 0, tile.ndim) == k, value[None], tile)
-
-
-def _all_finite(tile):  # (block,) (Triton lowers no logical reduction: a minimum of 0s and 1s)
-    return jnp.min(jnp.isfinite(tile).astype(tile.dtype), axis=tuple(range(tile.ndim - 1))) > 0
-
-
-def _any(flags):  # (block,) bool -> () (as _all_finite, by a maximum)
-    return jnp.max(flags.astype(jnp.float32)) > 0
-
-
-def _inf_norm(v):  # a tile or _Rows -> (block,)
-    return jax.tree.reduce(jnp.maximum, [jnp.max(jnp.abs(part), axis=0) for part in jax.tree.leaves(v)])
-
-
-@dataclass(frozen=True)
-class _G:
-    """A block's G (mp, np, block) in memory and its real row count m; its products run as loops
-    over the m rows, one row (np, block) read per step."""
-
-    ref: object
-    m: int
-
-    def apply(self, x):  # G x (mp, block)
-        def body(k, out):
-            return _put(out, k, jnp.sum(self.ref[k] * x, axis=0))
-
-        return jax.lax.fori_loop(0, self.m, body, jnp.zeros((self.ref.shape[0],) + x.shape[1:], x.dtype))
-
-    def transpose(self, v):  # G^T v (np, block), v (mp, block)
-        def body(k, acc):
-            return acc + self.ref[k] * _pick(v, k)[None]
-
-        return jax.lax.fori_loop(0, self.m, body, jnp.zeros(self.ref.shape[1:], v.dtype))
-
-    def gram(self, H, w):  # H + G^T diag(w) G, rows added in order, H (np, np, block)
-        def body(k, H):
-            row = self.ref[k]
-            return H + (_pick(w, k) * row)[:, None] * row[None, :]
-
-        return jax.lax.fori_loop(0, self.m, body, H)
-
-
-def _stack_apply(G: _G, x) -> _Rows:  # C x
-    return _Rows(G.apply(x), -x, x)
-
-
-def _stack_transpose(G: _G, v: _Rows):  # C^T v (np, block)
-    return G.transpose(v.g) - v.lo + v.up
-
-
-def _cholesky(H, n):
-    """Right-looking Cholesky of the leading n x n block of H (np, np, block): (F, inverse
-    diagonal (np, block)), F's strict lower triangle holding L's (above it, garbage)."""
-    rows = _index(H.shape[0], 0, 2)
-    columns = _index(H.shape[1], 1, 3)
-
-    def body(j, carry):
-        F, inverse_diagonal = carry
-        c = _pick(F, j, axis=1)  # (np, block) column j of what is left of H
-        inverse = 1.0 / jnp.sqrt(_pick(c, j))
-        c = jnp.where(rows > j, c * inverse[None], 0.0)  # L's column j below the diagonal
-        F = jnp.where(columns == j, c[:, None], F - c[:, None] * c[None, :])
-        return F, _put(inverse_diagonal, j, inverse)
-
-    return jax.lax.fori_loop(0, n, body, (H, jnp.zeros(H.shape[1:], H.dtype)))
-
-
-def _substitute(factor, g, n):
-    """H^-1 g (np, block) from _cholesky's factor, by forward then back substitution; the padded
-    entries of the result are 0."""
-    F, inverse_diagonal = factor
-    rows = _index(F.shape[0], 0, 2)
-
-    def forward(j, carry):  # L y = g, a column of L at a time
-        r, y = carry
-        y_j = _pick(r, j) * _pick(inverse_diagonal, j)
-        return r - jnp.where(rows > j, _pick(F, j, axis=1), 0.0) * y_j[None], _put(y, j, y_j)
-
-    _, y = jax.lax.fori_loop(0, n, forward, (g, jnp.zeros_like(g)))
-
-    def back(i, carry):  # L^T x = y, a row of L at a time, from the last
-        r, x = carry
-        j = n - 1 - i
-        x_j = _pick(r, j) * _pick(inverse_diagonal, j)
-        return r - jnp.where(rows < j, _pick(F, j, axis=0), 0.0) * x_j[None], _put(x, j, x_j)
-
-    return jax.lax.fori_loop(0, n, back, (y, jnp.zeros_like(y)))[1]
-
-
-def _weights(pr: ipm.Problem, it: ipm.Iterate, delta):
-    """ipm._weights: (W, e) as _Rows."""
-    denominator = jax.tree.map(lambda s, z: s + delta * z, it.s, it.z)
-    if it.t is not None:
-        denominator = denominator._replace(g=denominator.g + it.z.g * (it.t / it.w))
-    e = jax.tree.map(lambda p, a: p / a, pr.present, denominator)
-    return jax.tree.map(jnp.multiply, it.z, e), e
-
-
-def _factor(pr: ipm.Problem, W: _Rows, delta, n):
-    """fixed._factor: the factor of H = P + G^T W_G G + diag(W_lb + W_ub + delta)."""
-    eye = _index(W.lo.shape[0], 0, 3) == _index(W.lo.shape[0], 1, 3)
-    H = pr.P + jnp.where(eye, (W.lo + W.up + delta)[None], 0.0)
-    return _cholesky(pr.G.gram(H, W.g), n)
-
-
-def _direction(pr, it, res, factor, W, e, r_c, r_ct, n) -> ipm.Iterate:
-    """fixed._direction: the Newton direction for the complementarity targets
-    s z + (z ds + s dz) = s z + r_c and, elastic, t w + (w dt + t dw) = t w + r_ct."""
-    Wr = jax.tree.map(lambda w, r, e_i, c: w * r + e_i * c, W, res.primal, e, r_c)
-    if it.t is not None:
-        Wr = Wr._replace(g=Wr.g - W.g * ((r_ct + it.t * res.elastic) / it.w))
-    dx = _substitute(factor, -res.dual - _stack_transpose(pr.G, Wr), n)
-    C_dx = _stack_apply(pr.G, dx)
-    dz = jax.tree.map(lambda w, c, a: w * c + a, W, C_dx, Wr)
-    ds = jax.tree.map(lambda r, c: -r - c, res.primal, C_dx)
-    if it.t is None:
-        return ipm.Iterate(dx, jax.tree.map(jnp.multiply, pr.present, ds), dz, None, None, None)
-    dt = (r_ct + it.t * res.elastic + it.t * dz.g) / it.w
-    dw = -res.elastic - dz.g
-    ds = ds._replace(g=ds.g + dt)
-    return ipm.Iterate(dx, jax.tree.map(jnp.multiply, pr.present, ds), dz, None, dt, dw)
-
-
-def _max_step(it: ipm.Iterate, d: ipm.Iterate):
-    """fixed._max_step: (block,) the largest alpha in [0, 1] keeping every slack and multiplier
-    of it + alpha d >= 0."""
-    def ratio(v, dv):
-        negative = dv < 0
-        return jnp.min(jnp.where(negative, -v / jnp.where(negative, dv, -1.0), jnp.inf), axis=0)
-
-    ratios = jax.tree.leaves(jax.tree.map(ratio, ipm._positive_pairs(it), ipm._positive_pairs(d)))
-    return jnp.minimum(1.0, jax.tree.reduce(jnp.minimum, ratios))
-
-
-def _complementarity(it: ipm.Iterate):  # (block,) sum of s z (+ t w)
-    products = [jax.tree.map(jnp.multiply, u, v) for u, v in ipm._positive_pairs(it)]
-    return jax.tree.reduce(jnp.add, [jnp.sum(p, axis=0) for p in jax.tree.leaves(products)])
-
-
-def _mehrotra_step(pr: ipm.Problem, pairs, it: ipm.Iterate, res: ipm.Residuals, delta, real, n):
-    """fixed._mehrotra_step: (next iterate, the direction taken); real (mp, 1) marks G's rows
-    that are not padding (in the elastic mode, the padded rows' t stays 0)."""
-    W, e = _weights(pr, it, delta)
-    factor = _factor(pr, W, delta, n)
-    mu = _complementarity(it) / pairs
-    tw = None if it.t is None else it.t * it.w
-    affine = _direction(pr, it, res, factor, W, e, jax.tree.map(lambda s, z: -s * z, it.s, it.z),
-                        None if tw is None else -tw, n)
-    alpha = _max_step(it, affine)
-    mu_affine = _complementarity(ipm._axpy(alpha, affine, it)) / pairs
-    sigma_mu = jnp.clip(mu_affine / mu, 0.0, 1.0) ** 3 * mu
-    corrected = _direction(
-        pr, it, res, factor, W, e,
-        jax.tree.map(lambda p, s, z, ds, dz: p * (sigma_mu - s * z - ds * dz), pr.present, it.s, it.z, affine.s,
-                     affine.z),
-        None if tw is None else real * (sigma_mu - tw - affine.t * affine.w), n)
-    alpha = jnp.minimum(1.0, ipm._STEP_TO_BOUNDARY * _max_step(it, corrected))
-    return ipm._axpy(alpha, corrected, it), corrected
-
-
-def _step(pr: ipm.Problem, pairs, it: ipm.Iterate, tol, delta, norms, real, n):
-    """One iteration of fixed._iterate's loop: (next iterate, whether the member moved to it,
-    the direction computed). P x, C x and C^T z serve both the residuals (fixed._residuals) and
-    the SOLVED test (fixed._solved); norms (block,) are |d|_inf, |q|_inf and |penalty|_inf."""
-    norm_d, norm_q, norm_penalty = norms
-    Px, Cx, CTz = jnp.sum(pr.P * it.x[None], axis=1), _stack_apply(pr.G, it.x), _stack_transpose(pr.G, it.z)
-    primal = jax.tree.map(lambda a, s, d: a + s - d, Cx, it.s, pr.d)
-    objective = jnp.sum(it.x * (0.5 * Px + pr.q), axis=0)
-    dual = Px + pr.q + CTz
-    dual_residual = _inf_norm(dual)
-    elastic = None
-    if it.t is not None:
-        primal = primal._replace(g=primal.g - it.t)
-        elastic = it.z.g + it.w - pr.penalty
-        objective = objective + jnp.sum(pr.penalty * it.t, axis=0)
-        dual_residual = jnp.maximum(dual_residual, _inf_norm(elastic) / (1.0 + norm_penalty))
-    res = ipm.Residuals(dual=dual, primal=jax.tree.map(jnp.multiply, pr.present, primal), equality=None,
-                        elastic=elastic)
-    primal_scale = 1.0 + jnp.maximum(norm_d, _inf_norm(jax.tree.map(jnp.multiply, pr.present, Cx)))
-    dual_scale = 1.0 + jnp.maximum(jnp.maximum(norm_q, _inf_norm(Px)), _inf_norm(CTz))
-    solved = ((_inf_norm(res.primal) <= tol * primal_scale)
-              & (dual_residual <= tol * dual_scale)
-              & (_complementarity(it) <= tol * (1.0 + jnp.abs(objective))))
-    new, direction = _mehrotra_step(pr, pairs, it, res, delta, real, n)
-    finite = jax.tree.reduce(jnp.logical_and, [_all_finite(v) for v in jax.tree.leaves((new, direction))])
-    return new, ~solved & finite, direction
-
-
-class _Inputs(NamedTuple):  # one block's inputs (module comment's shapes)
-    P: object  # (np, np, block)
-    q: object  # (np, block)
-    G: object  # (mp, np, block)
-    d: _Rows
-    present: _Rows
-    penalty: object  # (mp, block) or None
+class _Inputs(NamedTuple):  # one block's inputs
+    P: object  # (n, n, block)
+    q: object  # (n, block)
+    G: object  # (m, n, block)
+    d: object  # (M, block), 0 on absent rows
+    present: object  # (M, block) 1.0 or 0.0
+    penalty: object  # (m, block) the elastic mode's, or None
+    norms: object  # (3, block) |d|_inf, |q|_inf, |penalty|_inf (0 without elastic)
     pairs: object  # (block,)
-    start: ipm.Iterate  # x (np, block), s and z _Rows, t and w (mp, block) or None
+    x: object  # (n, block) the start
+    s: object  # (M, block)
+    z: object  # (M, block)
+    t: object  # (m, block) or None
+    w: object  # (m, block) or None
     iterations: object  # (1,) int32
     tol: object  # (1,)
     delta: object  # (1,)
 
 
+class _Scratch(NamedTuple):  # per-row values one pass leaves for a later one: (M, block), (m, block)
+    primal: object  # present (C x + s - d - t)
+    W: object
+    e: object
+    ds: object  # the predictor's, then the corrector's
+    dz: object  # the predictor's
+    Wr: object  # the corrector's W r + e r_c - W (r_ct + t r_e) / w
+    elastic: object  # (m,) z + w - penalty, or None
+    dt: object  # (m,) the predictor's, then the corrector's, or None
+    dw: object
+    r_ct: object  # (m,) the corrector's t w target
+
+
 class _Outputs(NamedTuple):
-    last: ipm.Iterate  # x, s, z (and t, w)
+    x: object  # (n, block) the last iterate
+    s: object  # (M, block)
+    z: object
+    t: object  # (m, block) or None
+    w: object
     taken: object  # (block,) int32
-    dx: object  # (np, block) the last direction's x
-    dz: _Rows  # and z
+    dx: object  # (n, block) the last direction's x
+    dz: object  # (M, block) and z
+    scratch: _Scratch
 
 
-def _kernel(treedef, n, m, *refs):
-    """One block: the iterations from the start iterate (ending once none of the block's members
-    moves: fixed.while_moving), every direction stored to dx, dz as it is computed (zeros before
-    the first, as fixed._iterate starts from), which keeps it out of the loop's carry."""
-    inputs, outputs = jax.tree.unflatten(treedef, refs)
-    load = partial(jax.tree.map, lambda ref: ref[...])
-    pr = ipm.Problem(P=inputs.P[...], q=inputs.q[...], G=_G(inputs.G, m), d=load(inputs.d),
-                     present=load(inputs.present), A=None, b=None,
-                     penalty=None if inputs.penalty is None else inputs.penalty[...])
-    real = (_index(inputs.G.shape[0], 0, 2) < m).astype(pr.q.dtype)
-    norms = (_inf_norm(pr.d), _inf_norm(pr.q), 0.0 if pr.penalty is None else _inf_norm(real * pr.penalty))
-    pairs, tol, delta = inputs.pairs[...], inputs.tol[0], inputs.delta[0]
+class _GRow(NamedTuple):
+    """Row k of G, its entries (block,) read from memory."""
 
-    def store(refs, values):
-        for ref, value in zip(jax.tree.leaves(refs), jax.tree.leaves(values)):
-            ref[...] = value
+    g: list
+
+    def dot(self, v):  # row . v
+        return reduce(jnp.add, [g * v_j for g, v_j in zip(self.g, v)])
+
+    def spread(self, acc, value):  # acc + row^T value
+        return [a + g * value for a, g in zip(acc, self.g)]
+
+    def gram(self, H, W):  # H + W row^T row, H's lower triangle
+        Wg = [W * g for g in self.g]
+        return [[H[i][j] + Wg[i] * self.g[j] for j in range(i + 1)] for i in range(len(H))]
+
+
+class _BoundRow(NamedTuple):
+    """The row -x_i <= -lb_i or (upper) x_i <= ub_i, i and upper traced: entry i of a vector is
+    picked and written by selects over its n entries."""
+
+    i: object
+    upper: object
+
+    def _signed(self, value):
+        return jnp.where(self.upper, value, -value)
+
+    def dot(self, v):
+        return self._signed(_pick(v, self.i))
+
+    def spread(self, acc, value):
+        value = self._signed(value)
+        return [a + jnp.where(self.i == j, value, 0.0) for j, a in enumerate(acc)]
+
+    def gram(self, H, W):
+        return [[h + jnp.where(self.i == j, W, 0.0) if j == k else h for k, h in enumerate(row)]
+                for j, row in enumerate(H)]
+
+
+def _pick(v, i):  # entry i (traced) of a vector
+    return reduce(jnp.add, [jnp.where(i == j, v_j, 0.0) for j, v_j in enumerate(v)])
+
+
+def _over_rows(G, n, body, carry):
+    """carry after body(row, r, carry) for every row r of C x <= d: G's m rows, then the 2n bound
+    rows, each in a fori_loop (r traced)."""
+    m = G.shape[0]
+    carry = jax.lax.fori_loop(0, m, lambda k, c: body(_GRow([G[k, j] for j in range(n)]), k, c), carry)
+
+    def bound(b, c):  # b in [0, 2n): -x_b <= -lb_b, then x_(b-n) <= ub_(b-n)
+        upper = b >= n
+        return body(_BoundRow(jnp.where(upper, b - n, b), upper), m + b, c)
+
+    return jax.lax.fori_loop(0, 2 * n, bound, carry)
+
+
+def _ratio(v, dv):  # (block,) the largest a with v + a dv >= 0 (inf where dv >= 0)
+    negative = dv < 0
+    return jnp.where(negative, -v / jnp.where(negative, dv, -1.0), jnp.inf)
+
+
+def _finite(*values):
+    return reduce(jnp.logical_and, [jnp.isfinite(v) for v in values])
+
+
+class _Row(NamedTuple):
+    """A row's slack, multiplier, presence (and t, w, penalty for an elastic row of G) as read."""
+
+    s: object
+    z: object
+    p: object
+    t: object = None
+    w: object = None
+
+
+def _kernel(treedef, n, m, elastic, *refs):
+    """One block: the iterations from the start (module docstring)."""
+    inputs, out = jax.tree.unflatten(treedef, refs)
+    sc = out.scratch
+    tol, delta, pairs = inputs.tol[0], inputs.delta[0], inputs.pairs[...]
+    norm_d, norm_q, norm_penalty = inputs.norms[0], inputs.norms[1], inputs.norms[2]
+    q = [inputs.q[i] for i in range(n)]
+    zeros = jnp.zeros_like(pairs)
+
+    def is_elastic(row):  # static: an elastic row of G
+        return elastic and isinstance(row, _GRow)
+
+    def read(row, r) -> _Row:
+        if is_elastic(row):
+            return _Row(out.s[r], out.z[r], inputs.present[r], out.t[r], out.w[r])
+        return _Row(out.s[r], out.z[r], inputs.present[r])
+
+    def direction(row, r, v: _Row, C_dx, Wr, r_ct):
+        """A row's (ds, dz, dt, dw) of the direction with row . dx = C_dx (fixed._direction)."""
+        primal = sc.primal[r]
+        dz = sc.W[r] * C_dx + Wr
+        ds = -primal - C_dx
+        if not is_elastic(row):
+            return v.p * ds, dz, None, None
+        residual = sc.elastic[r]
+        dt = (r_ct + v.t * residual + v.t * dz) / v.w
+        return v.p * (ds + dt), dz, dt, -residual - dz
+
+    def combine(row, v, W, e, primal, residual, r_c, r_ct):
+        """fixed._direction's Wr: W r + e r_c (- W (r_ct + t r_e) / w in an elastic row)."""
+        Wr = W * primal + e * r_c
+        if is_elastic(row):
+            Wr = Wr - W * ((r_ct + v.t * residual) / v.w)
+        return Wr
+
+    def stored(row, r):  # (W, e, primal, elastic residual) of a row, as pass A stored them
+        return sc.W[r], sc.e[r], sc.primal[r], sc.elastic[r] if is_elastic(row) else None
+
+    def solve(factor, dual, CTWr):  # dx of fixed._direction: H^-1 (-dual - C^T Wr)
+        return unrolled.substitute(factor, [-a - b for a, b in zip(dual, CTWr)])
+
+    def pass_a(x, H):
+        """Residuals, weights, norms, G^T z, H and the predictor's C^T Wr."""
+
+        def body(row, r, c):
+            CTz, CTWr, H, comp, primal_max, Cx_max, elastic_max, penalty_t = c
+            v = read(row, r)
+            Cx = row.dot(x)
+            primal = Cx + v.s - inputs.d[r]
+            denominator = v.s + delta * v.z
+            r_c = -v.s * v.z
+            if is_elastic(row):
+                primal = primal - v.t
+                residual = v.z + v.w - inputs.penalty[r]
+                sc.elastic[r] = residual
+                denominator = denominator + v.z * (v.t / v.w)
+                comp = comp + v.t * v.w
+                elastic_max = jnp.maximum(elastic_max, jnp.abs(residual))
+                penalty_t = penalty_t + inputs.penalty[r] * v.t
+            else:
+                residual = None
+            primal = v.p * primal
+            e = v.p / denominator
+            W = v.z * e
+            sc.primal[r], sc.W[r], sc.e[r] = primal, W, e
+            Wr = combine(row, v, W, e, primal, residual, r_c, -v.t * v.w if is_elastic(row) else None)
+            return (row.spread(CTz, v.z), row.spread(CTWr, Wr), row.gram(H, W), comp + v.s * v.z,
+                    jnp.maximum(primal_max, jnp.abs(primal)), jnp.maximum(Cx_max, jnp.abs(v.p * Cx)),
+                    elastic_max, penalty_t)
+
+        return _over_rows(inputs.G, n, body, ([zeros] * n, [zeros] * n, H, zeros, zeros, zeros, zeros, zeros))
+
+    def with_P(x):
+        """(P x, the lower triangle of P + delta I), a row of P at a time."""
+
+        def body(i, c):
+            Px, H = c
+            row = [inputs.P[i, j] for j in range(n)]
+            Px_i = reduce(jnp.add, [a * b for a, b in zip(row, x)])
+            Px = [a + jnp.where(i == j, Px_i, 0.0) for j, a in enumerate(Px)]
+            return Px, [[h + jnp.where(i == j, row[k], 0.0) for k, h in enumerate(H_j)] for j, H_j in enumerate(H)]
+
+        H = [[zeros + delta if j == k else zeros for k in range(j + 1)] for j in range(n)]
+        return jax.lax.fori_loop(0, n, body, ([zeros] * n, H))
+
+    def pass_b(dx):
+        """The predictor's ds, dz (dt, dw) stored; its step ratio and the complementarity's terms in a."""
+
+        def body(row, r, c):
+            ratio, linear, quadratic = c
+            v = read(row, r)
+            r_ct = None if not is_elastic(row) else -v.t * v.w
+            Wr = combine(row, v, *stored(row, r), -v.s * v.z, r_ct)
+            ds, dz, dt, dw = direction(row, r, v, row.dot(dx), Wr, r_ct)
+            sc.ds[r], sc.dz[r] = ds, dz
+            ratio = jnp.minimum(ratio, jnp.minimum(_ratio(v.s, ds), _ratio(v.z, dz)))
+            linear, quadratic = linear + v.s * dz + ds * v.z, quadratic + ds * dz
+            if is_elastic(row):
+                sc.dt[r], sc.dw[r] = dt, dw
+                ratio = jnp.minimum(ratio, jnp.minimum(_ratio(v.t, dt), _ratio(v.w, dw)))
+                linear, quadratic = linear + v.t * dw + dt * v.w, quadratic + dt * dw
+            return ratio, linear, quadratic
+
+        return _over_rows(inputs.G, n, body, (jnp.full_like(pairs, jnp.inf), zeros, zeros))
+
+    def pass_c(sigma_mu):
+        """The corrector's Wr (and r_ct) stored, and C^T Wr."""
+
+        def body(row, r, CTWr):
+            v = read(row, r)
+            r_c = v.p * (sigma_mu - v.s * v.z - sc.ds[r] * sc.dz[r])
+            r_ct = None
+            if is_elastic(row):
+                r_ct = sigma_mu - v.t * v.w - sc.dt[r] * sc.dw[r]
+                sc.r_ct[r] = r_ct
+            Wr = combine(row, v, *stored(row, r), r_c, r_ct)
+            sc.Wr[r] = Wr
+            return row.spread(CTWr, Wr)
+
+        return _over_rows(inputs.G, n, body, [zeros] * n)
+
+    def pass_d(dx):
+        """The corrector's ds (dt, dw) stored, dz into the output; its step ratio and finiteness."""
+
+        def body(row, r, c):
+            ratio, finite = c
+            v = read(row, r)
+            r_ct = sc.r_ct[r] if is_elastic(row) else None
+            ds, dz, dt, dw = direction(row, r, v, row.dot(dx), sc.Wr[r], r_ct)
+            sc.ds[r], out.dz[r] = ds, dz
+            ratio = jnp.minimum(ratio, jnp.minimum(_ratio(v.s, ds), _ratio(v.z, dz)))
+            finite = finite & _finite(ds, dz)
+            if is_elastic(row):
+                sc.dt[r], sc.dw[r] = dt, dw
+                ratio = jnp.minimum(ratio, jnp.minimum(_ratio(v.t, dt), _ratio(v.w, dw)))
+                finite = finite & _finite(dt, dw)
+            return ratio, finite
+
+        return _over_rows(inputs.G, n, body, (jnp.full_like(pairs, jnp.inf), jnp.ones(pairs.shape, jnp.bool_)))
+
+    def pass_e(alpha, move):
+        """The step, where the member moves."""
+
+        def body(row, r, c):
+            v = read(row, r)
+            out.s[r] = jnp.where(move, v.s + alpha * sc.ds[r], v.s)
+            out.z[r] = jnp.where(move, v.z + alpha * out.dz[r], v.z)
+            if is_elastic(row):
+                out.t[r] = jnp.where(move, v.t + alpha * sc.dt[r], v.t)
+                out.w[r] = jnp.where(move, v.w + alpha * sc.dw[r], v.w)
+            return c
+
+        _over_rows(inputs.G, n, body, 0)
 
     def iteration(carry):
-        it, taken = carry
-        new, move, direction = _step(pr, pairs, it, tol, delta, norms, real, n)
-        store((outputs.dx, outputs.dz), (direction.x, direction.z))
-        return (jax.tree.map(lambda a, b: jnp.where(move, a, b), new, it), taken + move), move
+        x, taken = carry
+        Px, H = with_P(x)
+        CTz, CTWr, H, comp, primal_max, Cx_max, elastic_max, penalty_t = pass_a(x, H)
+        dual = [a + b + c for a, b, c in zip(Px, q, CTz)]
+        objective = reduce(jnp.add, [x_i * (0.5 * a + b) for x_i, a, b in zip(x, Px, q)]) + penalty_t
+        primal_scale = 1.0 + jnp.maximum(norm_d, Cx_max)
+        dual_scale = 1.0 + jnp.maximum(jnp.maximum(norm_q, reduce(jnp.maximum, [jnp.abs(a) for a in Px])),
+                                       reduce(jnp.maximum, [jnp.abs(a) for a in CTz]))
+        dual_residual = reduce(jnp.maximum, [jnp.abs(a) for a in dual])
+        if elastic:
+            dual_residual = jnp.maximum(dual_residual, elastic_max / (1.0 + norm_penalty))
+        solved = ((primal_max <= tol * primal_scale) & (dual_residual <= tol * dual_scale)
+                  & (comp <= tol * (1.0 + jnp.abs(objective))))
+        factor = unrolled.cholesky(H)
+        mu = comp / pairs
+        affine = solve(factor, dual, CTWr)
+        ratio, linear, quadratic = pass_b(affine)
+        alpha = jnp.minimum(1.0, ratio)
+        mu_affine = (comp + alpha * (linear + alpha * quadratic)) / pairs
+        sigma_mu = jnp.clip(mu_affine / mu, 0.0, 1.0) ** 3 * mu
+        dx = solve(factor, dual, pass_c(sigma_mu))
+        ratio, finite = pass_d(dx)
+        alpha = jnp.minimum(1.0, ipm._STEP_TO_BOUNDARY * jnp.minimum(1.0, ratio))
+        new_x = [a + alpha * b for a, b in zip(x, dx)]
+        move = ~solved & finite & reduce(jnp.logical_and, [_finite(a, b) for a, b in zip(dx, new_x)])
+        pass_e(alpha, move)
+        for i in range(n):
+            out.dx[i] = dx[i]
+        x = [jnp.where(move, a, b) for a, b in zip(new_x, x)]
+        return (x, taken + move), move
 
-    start = load(inputs.start)
-    store((outputs.dx, outputs.dz), jax.tree.map(jnp.zeros_like, (start.x, start.z)))
-    first = (start, jnp.zeros(pairs.shape, jnp.int32))
-    (it, taken), _ = fixed.while_moving(inputs.iterations[0], iteration, first, busy=_any)
-    store((outputs.last, outputs.taken), (it, taken))
+    def start(k, c):  # the start's slacks and multipliers into the outputs, dz zeroed
+        out.s[k], out.z[k], out.dz[k] = inputs.s[k], inputs.z[k], zeros
+        return c
 
+    jax.lax.fori_loop(0, m + 2 * n, start, 0)
+    if elastic:
+        def start_elastic(k, c):
+            out.t[k], out.w[k] = inputs.t[k], inputs.w[k]
+            return c
 
-def _power_of_2(k):
-    return 1 << max(0, k - 1).bit_length()
+        jax.lax.fori_loop(0, m, start_elastic, 0)
+    for i in range(n):
+        out.dx[i] = zeros
+    x0 = [inputs.x[i] for i in range(n)]
+    (x, taken), _ = fixed.while_moving(inputs.iterations[0], iteration, (x0, jnp.zeros(pairs.shape, jnp.int32)),
+                                       busy=lambda move: jnp.max(move.astype(jnp.float32)) > 0)
+    for i in range(n):
+        out.x[i] = x[i]
+    out.taken[...] = taken
 
 
 @dataclass(frozen=True)
 class _PallasLoop:
     """fixed._iterate's signature and return, run as one pallas_call over blocks of `block`
-    members and `warps` warps (the batch padded to a multiple of it with copies of its last member,
-    the small axes to powers of 2). Frozen, so that fixed._solve_batch's jit, to which it is
-    static, caches on (block, warps, interpret)."""
+    members and `warps` warps (the batch padded to a multiple of it with copies of its last
+    member). Frozen, so that fixed._solve_batch's jit, to which it is static, caches on it."""
 
     block: int
     warps: int
@@ -326,26 +388,28 @@ class _PallasLoop:
 
     def __call__(self, pr: ipm.Problem, pairs, start: ipm.Iterate, iterations, tol, delta):
         (m, n), B = pr.G.shape[:2], pairs.shape[0]
-        mp, np_, padded = _power_of_2(m), _power_of_2(n), B + (-B % self.block)
-
-        def pad(a, *sizes, value=0.0):  # small axes to `sizes` with `value`, the batch with its last member
-            a = jnp.pad(a, [(0, 0)] * (a.ndim - 1) + [(0, padded - B)], mode="edge")
-            return jnp.pad(a, [(0, s - k) for s, k in zip(sizes, a.shape)] + [(0, 0)], constant_values=value)
-
-        def rows(v, absent):  # a stacked (M, B) array as padded _Rows
-            return _Rows(pad(v[:m], mp, value=absent), pad(v[m:m + n], np_, value=absent),
-                         pad(v[m + n:], np_, value=absent))
-
+        padded = B + (-B % self.block)
         elastic = start.t is not None
-        start = ipm.Iterate(pad(start.x, np_), rows(start.s, 1.0), rows(start.z, 0.0), None,
-                            pad(start.t, mp) if elastic else None, pad(start.w, mp, value=1.0) if elastic else None)
-        inputs = _Inputs(P=pad(pr.P, np_, np_), q=pad(pr.q, np_), G=pad(pr.G, mp, np_), d=rows(pr.d, 0.0),
-                         present=rows(pr.present, 0.0), penalty=pad(pr.penalty, mp, value=1.0) if elastic else None,
-                         pairs=pad(pairs), start=start, iterations=jnp.reshape(iterations, (1,)),
-                         tol=jnp.reshape(tol, (1,)), delta=jnp.reshape(delta, (1,)))
-        like = partial(jax.tree.map, lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype))
-        out_shape = _Outputs(last=like(start), taken=jax.ShapeDtypeStruct((padded,), jnp.int32), dx=like(start.x),
-                             dz=like(start.z))
+
+        def pad(a):  # the batch (last axis) padded with its last member
+            return None if a is None else jnp.pad(a, [(0, 0)] * (a.ndim - 1) + [(0, padded - B)], mode="edge")
+
+        norms = jnp.stack([jnp.max(jnp.abs(pr.d), axis=0), jnp.max(jnp.abs(pr.q), axis=0),
+                           jnp.max(jnp.abs(pr.penalty), axis=0) if elastic else jnp.zeros_like(pairs)])
+        inputs = _Inputs(P=pad(pr.P), q=pad(pr.q), G=pad(pr.G), d=pad(pr.d), present=pad(pr.present),
+                         penalty=pad(pr.penalty), norms=pad(norms), pairs=pad(pairs), x=pad(start.x),
+                         s=pad(start.s), z=pad(start.z), t=pad(start.t), w=pad(start.w),
+                         iterations=jnp.reshape(iterations, (1,)), tol=jnp.reshape(tol, (1,)),
+                         delta=jnp.reshape(delta, (1,)))
+        dtype, M = pr.q.dtype, m + 2 * n
+
+        def rows(k):
+            return jax.ShapeDtypeStruct((k, padded), dtype)
+
+        row_m = rows(m) if elastic else None
+        out_shape = _Outputs(x=rows(n), s=rows(M), z=rows(M), t=row_m, w=row_m,
+                             taken=jax.ShapeDtypeStruct((padded,), jnp.int32), dx=rows(n), dz=rows(M),
+                             scratch=_Scratch(*[rows(M)] * 6, *[row_m] * 4))
 
         def spec(a):  # (..., padded) arrays in blocks (..., block) along the last axis; (1,) whole
             if a.shape == (1,):
@@ -356,35 +420,27 @@ class _PallasLoop:
         flat_in, flat_out = jax.tree.leaves(inputs), jax.tree.leaves(out_shape)
         treedef = jax.tree.structure((inputs, out_shape))
         outputs = pl.pallas_call(
-            partial(_kernel, treedef, n, m), grid=(padded // self.block,), out_shape=flat_out,
+            partial(_kernel, treedef, n, m, elastic), grid=(padded // self.block,), out_shape=flat_out,
             in_specs=[spec(a) for a in flat_in], out_specs=[spec(o) for o in flat_out],
             compiler_params=pltriton.CompilerParams(num_warps=self.warps, num_stages=1),
             interpret=self.interpret,
         )(*flat_in)
-        out = jax.tree.unflatten(jax.tree.structure(out_shape), outputs)
-
-        def unpad(v, k):
-            return v[:k, :B]
-
-        def stacked(v: _Rows):
-            return jnp.concatenate([unpad(v.g, m), unpad(v.lo, n), unpad(v.up, n)])
-
-        last = out.last
-        it = ipm.Iterate(unpad(last.x, n), stacked(last.s), stacked(last.z), pr.b,
-                         unpad(last.t, m) if elastic else None, unpad(last.w, m) if elastic else None)
-        return it, out.taken[:B], unpad(out.dx, n), stacked(out.dz)
+        o = jax.tree.unflatten(jax.tree.structure(out_shape), outputs)
+        cut = partial(jax.tree.map, lambda a: a[..., :B])
+        it = ipm.Iterate(*cut((o.x, o.s, o.z)), pr.b, *cut((o.t, o.w)))
+        return it, o.taken[:B], o.dx[:, :B], o.dz[:, :B]
 
 
 def solve_qp_pallas(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None, regularization=None,
-                    elastic=False, penalty=1e4, warm_start=None, ruiz_passes=None, scale_cost=None, block=32,
+                    elastic=False, penalty=1e4, warm_start=None, ruiz_passes=None, scale_cost=None, block=128,
                     warps=4, interpret=False) -> Solution:
     """solve_qp_fixed (same arguments, options, semantics and Solution; the batch axis leads
     every argument: P (B, n, n), q (B, n), G (B, m, n) with m >= 1, h (B, m), lb and ub (B, n))
     with its iterations in one Pallas Triton kernel (module docstring), for a CUDA GPU.
 
     block: members per program, a power of 2; the batch is padded to a multiple of it.
-    warps: a program's warps of 32 threads (Triton's num_warps), a power of 2; Triton spreads a
-    block's tiles over them (block 32 with 1 warp: a thread a member).
+    warps: a program's warps of 32 threads (Triton's num_warps), a power of 2; block = 32 x warps
+    gives a thread a member.
     interpret: run the kernel in Pallas's HLO interpreter instead, on any backend (for tests on
     the CPU). Jit-able with elastic, ruiz_passes, scale_cost, block, warps and interpret static.
     """
@@ -393,5 +449,5 @@ def solve_qp_pallas(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None
             raise ValueError(f"{name} must be a power of 2, got {value}")
     if jnp.shape(G)[-2] == 0:
         raise ValueError("solve_qp_pallas needs at least one row of G")
-    return fixed._solve(_PallasLoop(block, warps, interpret), P, q, G, h, lb, ub, iterations, tol, tol_inf, regularization,
-                        elastic, penalty, warm_start, ruiz_passes, scale_cost)
+    return fixed._solve(_PallasLoop(block, warps, interpret), P, q, G, h, lb, ub, iterations, tol, tol_inf,
+                        regularization, elastic, penalty, warm_start, ruiz_passes, scale_cost)
