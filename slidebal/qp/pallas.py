@@ -14,7 +14,7 @@ Everything indexed by a row of C x <= d (M = m + 2n rows: G's, then -x <= -lb, t
 in the block's memory and is streamed: an iteration is five passes over the rows (a fori_loop over
 G's rows, reading G[k] from the block, then the 2n bound rows unrolled), each reading a row's
 slack, multiplier and the per-row values that an earlier pass stored (the `_Scratch` outputs),
-so that G's row k is read three times an iteration and no (M,) vector is ever held whole.
+so that G's row k is read in four passes of an iteration and no (M,) vector is ever held whole.
 
 The passes, for an iterate (x, s, z) (and t, w in the elastic mode):
   A  residuals, row weights W and e, the SOLVED test's norms, G^T z, the reduced matrix
@@ -160,7 +160,7 @@ def _finite(*values):
 
 
 class _Row(NamedTuple):
-    """A row's slack, multiplier, presence (and t, w, penalty for an elastic row of G) as read."""
+    """A row's slack, multiplier and presence (and t, w in an elastic row of G), as read."""
 
     s: object
     z: object
