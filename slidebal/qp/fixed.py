@@ -118,7 +118,7 @@ def _direction(pr, it, res, factor, W, e, r_c, r_ct) -> ipm.Iterate:
 
 def _max_step(it: ipm.Iterate, d: ipm.Iterate):
     """(B,) largest alpha in [0, 1] keeping every slack and multiplier of it + alpha d >= 0."""
-    ratios = [jnp.min(jnp.where(dv < 0, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf), axis=0)
+    ratios = [jnp.min(ipm._step_ratio(v, dv), axis=0)
               for pair, dpair in zip(ipm._positive_pairs(it), ipm._positive_pairs(d))
               for v, dv in zip(pair, dpair)]
     return jnp.minimum(1.0, reduce(jnp.minimum, ratios))

@@ -151,9 +151,15 @@ def _positive_pairs(it: Iterate):  # the (slack, multiplier) pairs kept strictly
     return pairs
 
 
+def _step_ratio(v, dv):
+    """Elementwise: the largest a with v + a dv >= 0 (inf where dv >= 0)."""
+    negative = dv < 0
+    return jnp.where(negative, -v / jnp.where(negative, dv, -1.0), jnp.inf)
+
+
 def _max_step(it: Iterate, d: Iterate):
     """Largest alpha in [0, 1] keeping every slack and multiplier of it + alpha d nonnegative."""
-    ratios = [jnp.min(jnp.where(dv < 0, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf), initial=jnp.inf)
+    ratios = [jnp.min(_step_ratio(v, dv), initial=jnp.inf)
               for pair, dpair in zip(_positive_pairs(it), _positive_pairs(d))
               for v, dv in zip(pair, dpair)]
     return jnp.minimum(1.0, jnp.min(jnp.stack(ratios)))

@@ -150,9 +150,13 @@ def _over_rows(G, n, body, carry):
     return jax.lax.fori_loop(0, 2 * n, bound, carry)
 
 
-def _ratio(v, dv):  # (block,) the largest a with v + a dv >= 0 (inf where dv >= 0)
-    negative = dv < 0
-    return jnp.where(negative, -v / jnp.where(negative, dv, -1.0), jnp.inf)
+def _for_each(count, body):
+    """body(r) (stores only) for r in [0, count), in a fori_loop."""
+    def step(r, carry):
+        body(r)
+        return carry
+
+    jax.lax.fori_loop(0, count, step, 0)
 
 
 def _finite(*values):
@@ -264,11 +268,11 @@ def _kernel(treedef, n, m, elastic, *refs):
             Wr = combine(row, v, *stored(row, r), -v.s * v.z, r_ct)
             ds, dz, dt, dw = direction(row, r, v, row.dot(dx), Wr, r_ct)
             sc.ds[r], sc.dz[r] = ds, dz
-            ratio = jnp.minimum(ratio, jnp.minimum(_ratio(v.s, ds), _ratio(v.z, dz)))
+            ratio = jnp.minimum(ratio, jnp.minimum(ipm._step_ratio(v.s, ds), ipm._step_ratio(v.z, dz)))
             linear, quadratic = linear + v.s * dz + ds * v.z, quadratic + ds * dz
             if is_elastic(row):
                 sc.dt[r], sc.dw[r] = dt, dw
-                ratio = jnp.minimum(ratio, jnp.minimum(_ratio(v.t, dt), _ratio(v.w, dw)))
+                ratio = jnp.minimum(ratio, jnp.minimum(ipm._step_ratio(v.t, dt), ipm._step_ratio(v.w, dw)))
                 linear, quadratic = linear + v.t * dw + dt * v.w, quadratic + dt * dw
             return ratio, linear, quadratic
 
@@ -299,29 +303,34 @@ def _kernel(treedef, n, m, elastic, *refs):
             r_ct = sc.r_ct[r] if is_elastic(row) else None
             ds, dz, dt, dw = direction(row, r, v, row.dot(dx), sc.Wr[r], r_ct)
             sc.ds[r], out.dz[r] = ds, dz
-            ratio = jnp.minimum(ratio, jnp.minimum(_ratio(v.s, ds), _ratio(v.z, dz)))
+            ratio = jnp.minimum(ratio, jnp.minimum(ipm._step_ratio(v.s, ds), ipm._step_ratio(v.z, dz)))
             finite = finite & _finite(ds, dz)
             if is_elastic(row):
                 sc.dt[r], sc.dw[r] = dt, dw
-                ratio = jnp.minimum(ratio, jnp.minimum(_ratio(v.t, dt), _ratio(v.w, dw)))
+                ratio = jnp.minimum(ratio, jnp.minimum(ipm._step_ratio(v.t, dt), ipm._step_ratio(v.w, dw)))
                 finite = finite & _finite(dt, dw)
             return ratio, finite
 
         return _over_rows(inputs.G, n, body, (jnp.full_like(pairs, jnp.inf), jnp.ones(pairs.shape, jnp.bool_)))
 
     def pass_e(alpha, move):
-        """The step, where the member moves."""
+        """The step, where the member moves (G's rows not needed: every row alike)."""
 
-        def body(row, r, c):
-            v = read(row, r)
-            out.s[r] = jnp.where(move, v.s + alpha * sc.ds[r], v.s)
-            out.z[r] = jnp.where(move, v.z + alpha * out.dz[r], v.z)
-            if is_elastic(row):
-                out.t[r] = jnp.where(move, v.t + alpha * sc.dt[r], v.t)
-                out.w[r] = jnp.where(move, v.w + alpha * sc.dw[r], v.w)
-            return c
+        def moved(ref, direction, r):
+            value = ref[r]
+            ref[r] = jnp.where(move, value + alpha * direction[r], value)
 
-        _over_rows(inputs.G, n, body, 0)
+        def row(r):
+            moved(out.s, sc.ds, r)
+            moved(out.z, out.dz, r)
+
+        def elastic_row(k):
+            moved(out.t, sc.dt, k)
+            moved(out.w, sc.dw, k)
+
+        _for_each(m + 2 * n, row)
+        if elastic:
+            _for_each(m, elastic_row)
 
     def iteration(carry):
         x, taken = carry
@@ -355,17 +364,15 @@ def _kernel(treedef, n, m, elastic, *refs):
         x = [jnp.where(move, a, b) for a, b in zip(new_x, x)]
         return (x, taken + move), move
 
-    def start(k, c):  # the start's slacks and multipliers into the outputs, dz zeroed
-        out.s[k], out.z[k], out.dz[k] = inputs.s[k], inputs.z[k], zeros
-        return c
+    def start(r):  # the start's slacks and multipliers into the outputs, dz zeroed
+        out.s[r], out.z[r], out.dz[r] = inputs.s[r], inputs.z[r], zeros
 
-    jax.lax.fori_loop(0, m + 2 * n, start, 0)
+    def start_elastic(k):
+        out.t[k], out.w[k] = inputs.t[k], inputs.w[k]
+
+    _for_each(m + 2 * n, start)
     if elastic:
-        def start_elastic(k, c):
-            out.t[k], out.w[k] = inputs.t[k], inputs.w[k]
-            return c
-
-        jax.lax.fori_loop(0, m, start_elastic, 0)
+        _for_each(m, start_elastic)
     for i in range(n):
         out.dx[i] = zeros
     x0 = [inputs.x[i] for i in range(n)]
