@@ -55,8 +55,9 @@ class Settings:
     # unsolved (metric qp_unsolved; docs/benchmarks.md, "The controller's own QPs, and float32").
     dtype: str = "float64"
     # jax backend: the batch QP solver of each control step, solve_qp_fixed ("fixed", XLA) or
-    # solve_qp_pallas ("pallas", the same iteration as one Triton kernel; a CUDA GPU only:
-    # docs/benchmarks.md)
+    # solve_qp_pallas ("pallas", the same iteration as one Triton kernel; a CUDA GPU only). On an
+    # H200 (float32) pallas ran the closed loop 1.5x faster at 65536 instances, fixed the 3362 of
+    # the 41 x 41 basin sweep 1.6x faster (docs/benchmarks.md)
     qp_solver: str = "fixed"
     seed: int = 0
 

@@ -180,9 +180,8 @@ ON_GPU = pytest.mark.skipif(jax.default_backend() != "gpu", reason="the kernel i
 
 
 @ON_GPU
-@pytest.mark.parametrize("dtype, options, layout", [("float32", {}, {"block": 128}), ("float64", {}, {"block": 128}),
-                                                    ("float32", ELASTIC, {"block": 128}),
-                                                    ("float32", {}, {"block": 32, "warps": 1})])
+@pytest.mark.parametrize("dtype, options, layout", [("float32", {}, {}), ("float64", {}, {}), ("float32", ELASTIC, {}),
+                                                    ("float32", {}, {"block": 128, "warps": 4})])
 def test_the_compiled_kernel_agrees_with_solve_qp_fixed_on_the_gpu(dtype, options, layout):
     """Triton's arithmetic (FMA contraction, float32 division within 2 ulp) against XLA's on the
     same GPU: the same statuses on nearly every member and, where both solved, the same

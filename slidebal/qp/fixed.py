@@ -75,14 +75,13 @@ def _factor(pr: ipm.Problem, W, delta):
     # the loop-invariant G_i G_i^T, an (m, n, n, B) array, out of the loop and reads it, 12 times
     # G, every iteration). Summed one row at a time instead, G's rows are slices that XLA:GPU
     # made, at the benchmark's size (B = 262144, float32), 28 kernels of their own in each pass
-    # of the 63 (this way: 33, compiled for an H100, slidebal.qp.deviceless). H is then kept whole
-    # (the barrier): without it, XLA recomputed H from G and W_G G inside each of the three kernels
-    # that the unrolled factorization splits into, each reading both (B = 65536, float32: 30 kernels
-    # and 36.0 KB per problem per iteration; with it 27 and 29.7 KB)
+    # of the 63 (this way: 33, compiled for an H100, slidebal.qp.deviceless). H is not kept whole
+    # behind an optimization_barrier: that cut a B = 65536 iteration from 30 kernels and 36.0 KB a
+    # problem to 27 and 29.7 KB, yet ran no faster (H200, float32: 5.70 M solves/s against 5.92 M)
     WG = W[:m, None] * pr.G  # (m, n, B)
     H = pr.P + jnp.eye(n, dtype=pr.P.dtype)[:, :, None] * (W[m:m + n] + W[m + n:] + delta)  # (n, n, B)
     H = H + jnp.sum(WG[:, :, None] * pr.G[:, None, :], axis=0)
-    return unrolled.cholesky(jax.lax.optimization_barrier(H))
+    return unrolled.cholesky(H)
 
 
 def _residuals(pr: ipm.Problem, it: ipm.Iterate) -> ipm.Residuals:

@@ -1,14 +1,14 @@
 """`solve_qp_pallas`: solve_qp_fixed with all its iterations in one Pallas kernel (Triton, GPU),
-a thread a member, the rows of C x <= d streamed.
+each thread its own members, the rows of C x <= d streamed.
 
 Why. solve_qp_fixed's iteration is elementwise over the batch, yet XLA splits it into some 30
 kernels per iteration that pass the batch's intermediates through GPU memory (about 30 KB per
 problem per iteration at the benchmark's shape, slidebal.qp.deviceless), so the iteration is bound
 by memory traffic. Here one pallas_call runs every iteration.
 
-How. A program solves `block` members; every value of a member is a (block,) vector, so that with
-`block` = 32 x warps a thread holds one member's values in its registers, and nothing crosses
-threads. What stays in registers is small: x and the direction (n each), the reduced matrix and
+How. A program solves `block` members; every value of a member is a (block,) vector, so that a
+thread holds block / (32 x warps) members' values in its registers, and nothing crosses threads
+(two a thread ran fastest on an H200, docs/benchmarks.md). What stays in registers is small: x and the direction (n each), the reduced matrix and
 its Cholesky factor (n (n + 1) / 2 entries, unrolled), and the sums the row passes accumulate.
 Everything indexed by a row of C x <= d (M = m + 2n rows: G's, then -x <= -lb, then x <= ub) lives
 in the block's memory and is streamed: an iteration is five passes over the rows (a fori_loop over
@@ -439,15 +439,16 @@ class _PallasLoop:
 
 
 def solve_qp_pallas(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None, regularization=None,
-                    elastic=False, penalty=1e4, warm_start=None, ruiz_passes=None, scale_cost=None, block=128,
-                    warps=4, interpret=False) -> Solution:
+                    elastic=False, penalty=1e4, warm_start=None, ruiz_passes=None, scale_cost=None, block=64,
+                    warps=1, interpret=False) -> Solution:
     """solve_qp_fixed (same arguments, options, semantics and Solution; the batch axis leads
     every argument: P (B, n, n), q (B, n), G (B, m, n) with m >= 1, h (B, m), lb and ub (B, n))
     with its iterations in one Pallas Triton kernel (module docstring), for a CUDA GPU.
 
     block: members per program, a power of 2; the batch is padded to a multiple of it.
-    warps: a program's warps of 32 threads (Triton's num_warps), a power of 2; block = 32 x warps
-    gives a thread a member.
+    warps: a program's warps of 32 threads (Triton's num_warps), a power of 2; a thread holds
+    block / (32 x warps) members. The defaults (64, 1) ran fastest on an H200 at B = 65536
+    (float32, docs/benchmarks.md); at small batches fewer members a program keep more SMs busy.
     interpret: run the kernel in Pallas's HLO interpreter instead, on any backend (for tests on
     the CPU). Jit-able with elastic, ruiz_passes, scale_cost, block, warps and interpret static.
     """
