@@ -56,8 +56,8 @@ class Settings:
     dtype: str = "float64"
     # jax backend: the batch QP solver of each control step, solve_qp_fixed ("fixed", XLA) or
     # solve_qp_pallas ("pallas", the same iteration as one Triton kernel; a CUDA GPU only). On an
-    # H200 (float32) pallas ran the closed loop 1.5x faster at 65536 instances, fixed the 3362 of
-    # the 41 x 41 basin sweep 1.6x faster (docs/benchmarks.md)
+    # H200 pallas ran the closed loop 1.5x faster at 65536 instances (float32), fixed the 3362 of the
+    # 41 x 41 basin sweep 1.6x faster (float64; docs/benchmarks.md)
     qp_solver: str = "fixed"
     seed: int = 0
 

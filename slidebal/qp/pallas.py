@@ -8,7 +8,7 @@ by memory traffic. Here one pallas_call runs every iteration.
 
 How. A program solves `block` members; every value of a member is a (block,) vector, so that a
 thread holds block / (32 x warps) members' values in its registers, and nothing crosses threads
-(two a thread ran fastest on an H200, docs/benchmarks.md). What stays in registers is small: x and the direction (n each), the reduced matrix and
+(LAYOUT: two float32 members a thread ran fastest on an H200, docs/benchmarks.md). What stays in registers is small: x and the direction (n each), the reduced matrix and
 its Cholesky factor (n (n + 1) / 2 entries, unrolled), and the sums the row passes accumulate.
 Everything indexed by a row of C x <= d (M = m + 2n rows: G's, then -x <= -lb, then x <= ub) lives
 in the block's memory and is streamed: an iteration is five passes over the rows (a fori_loop over
@@ -438,20 +438,27 @@ class _PallasLoop:
         return it, o.taken[:B], o.dx[:, :B], o.dz[:, :B]
 
 
+# (block, warps) by dtype: two float32 members a thread ran fastest (H200, B = 65536); two float64
+# members a thread spill 10 KB (ptxas for sm_90a, B = 65536: one a thread 1.1 KB), so float64 holds
+# one, in the smallest program (its speed not yet measured; docs/benchmarks.md)
+LAYOUT = {"float32": (64, 1), "float64": (32, 1)}
+
+
 def solve_qp_pallas(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None, regularization=None,
-                    elastic=False, penalty=1e4, warm_start=None, ruiz_passes=None, scale_cost=None, block=64,
-                    warps=1, interpret=False) -> Solution:
+                    elastic=False, penalty=1e4, warm_start=None, ruiz_passes=None, scale_cost=None, block=None,
+                    warps=None, interpret=False) -> Solution:
     """solve_qp_fixed (same arguments, options, semantics and Solution; the batch axis leads
     every argument: P (B, n, n), q (B, n), G (B, m, n) with m >= 1, h (B, m), lb and ub (B, n))
     with its iterations in one Pallas Triton kernel (module docstring), for a CUDA GPU.
 
     block: members per program, a power of 2; the batch is padded to a multiple of it.
     warps: a program's warps of 32 threads (Triton's num_warps), a power of 2; a thread holds
-    block / (32 x warps) members. The defaults (64, 1) ran fastest on an H200 at B = 65536
-    (float32, docs/benchmarks.md); at small batches fewer members a program keep more SMs busy.
+    block / (32 x warps) members. Either left None takes LAYOUT's for q's dtype.
     interpret: run the kernel in Pallas's HLO interpreter instead, on any backend (for tests on
     the CPU). Jit-able with elastic, ruiz_passes, scale_cost, block, warps and interpret static.
     """
+    layout = LAYOUT[jnp.dtype(jnp.result_type(q)).name]
+    block, warps = (layout[0] if block is None else block), (layout[1] if warps is None else warps)
     for name, value in (("block", block), ("warps", warps)):
         if value < 1 or value & (value - 1):
             raise ValueError(f"{name} must be a power of 2, got {value}")
