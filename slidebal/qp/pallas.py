@@ -7,12 +7,13 @@ problem per iteration at the benchmark's shape, slidebal.qp.deviceless), so the 
 by memory traffic. Here one pallas_call runs every iteration.
 
 How. A program solves `block` members; every value of a member is a (block,) vector, so that a
-thread holds block / (32 x warps) members' values in its registers, and nothing crosses threads
-(LAYOUT: two float32 members a thread ran fastest on an H200, docs/benchmarks.md). What stays in registers is small: x and the direction (n each), the reduced matrix and
-its Cholesky factor (n (n + 1) / 2 entries, unrolled), and the sums the row passes accumulate.
+thread holds block / (32 x warps) members' values in its registers (LAYOUT: two float32 members
+a thread ran fastest on an H200), and nothing crosses threads. What stays in registers is small:
+x and the direction (n each), the reduced matrix and its Cholesky factor (n (n + 1) / 2 entries,
+unrolled), and the sums the row passes accumulate.
 Everything indexed by a row of C x <= d (M = m + 2n rows: G's, then -x <= -lb, then x <= ub) lives
 in the block's memory and is streamed: an iteration is five passes over the rows (a fori_loop over
-G's rows, reading G[k] from the block, then the 2n bound rows unrolled), each reading a row's
+G's rows, reading G[k] from the block, then one over the 2n bound rows), each reading a row's
 slack, multiplier and the per-row values that an earlier pass stored (the `_Scratch` outputs),
 so that G's row k is read in four passes of an iteration and no (M,) vector is ever held whole.
 
