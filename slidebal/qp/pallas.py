@@ -160,6 +160,10 @@ def _for_each(count, body):
     jax.lax.fori_loop(0, count, step, 0)
 
 
+def _pair_ratio(ratio, s, ds, z, dz):  # ratio lowered to the largest a keeping s + a ds and z + a dz >= 0
+    return jnp.minimum(ratio, jnp.minimum(ipm._step_ratio(s, ds), ipm._step_ratio(z, dz)))
+
+
 def _finite(*values):
     return reduce(jnp.logical_and, [jnp.isfinite(v) for v in values])
 
@@ -269,11 +273,11 @@ def _kernel(treedef, n, m, elastic, *refs):
             Wr = combine(row, v, *stored(row, r), -v.s * v.z, r_ct)
             ds, dz, dt, dw = direction(row, r, v, row.dot(dx), Wr, r_ct)
             sc.ds[r], sc.dz[r] = ds, dz
-            ratio = jnp.minimum(ratio, jnp.minimum(ipm._step_ratio(v.s, ds), ipm._step_ratio(v.z, dz)))
+            ratio = _pair_ratio(ratio, v.s, ds, v.z, dz)
             linear, quadratic = linear + v.s * dz + ds * v.z, quadratic + ds * dz
             if is_elastic(row):
                 sc.dt[r], sc.dw[r] = dt, dw
-                ratio = jnp.minimum(ratio, jnp.minimum(ipm._step_ratio(v.t, dt), ipm._step_ratio(v.w, dw)))
+                ratio = _pair_ratio(ratio, v.t, dt, v.w, dw)
                 linear, quadratic = linear + v.t * dw + dt * v.w, quadratic + dt * dw
             return ratio, linear, quadratic
 
@@ -304,11 +308,11 @@ def _kernel(treedef, n, m, elastic, *refs):
             r_ct = sc.r_ct[r] if is_elastic(row) else None
             ds, dz, dt, dw = direction(row, r, v, row.dot(dx), sc.Wr[r], r_ct)
             sc.ds[r], out.dz[r] = ds, dz
-            ratio = jnp.minimum(ratio, jnp.minimum(ipm._step_ratio(v.s, ds), ipm._step_ratio(v.z, dz)))
+            ratio = _pair_ratio(ratio, v.s, ds, v.z, dz)
             finite = finite & _finite(ds, dz)
             if is_elastic(row):
                 sc.dt[r], sc.dw[r] = dt, dw
-                ratio = jnp.minimum(ratio, jnp.minimum(ipm._step_ratio(v.t, dt), ipm._step_ratio(v.w, dw)))
+                ratio = _pair_ratio(ratio, v.t, dt, v.w, dw)
                 finite = finite & _finite(dt, dw)
             return ratio, finite
 
