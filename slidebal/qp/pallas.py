@@ -12,21 +12,27 @@ a thread ran fastest on an H200), and nothing crosses threads. What stays in reg
 x and the direction (n each), the reduced matrix and its Cholesky factor (n (n + 1) / 2 entries,
 unrolled), and the sums the row passes accumulate.
 Everything indexed by a row of C x <= d (M = m + 2n rows: G's, then -x <= -lb, then x <= ub) lives
-in the block's memory and is streamed: an iteration is five passes over the rows (a fori_loop over
+in the block's memory and is streamed: an iteration is four passes over the rows (a fori_loop over
 G's rows, reading G[k] from the block, then one over the 2n bound rows), each reading a row's
 slack, multiplier and the per-row values that an earlier pass stored (the `_Scratch` outputs),
-so that G's row k is read in four passes of an iteration and no (M,) vector is ever held whole.
+so that G's row k is read in three passes of an iteration and no (M,) vector is ever held whole.
 
 The passes, for an iterate (x, s, z) (and t, w in the elastic mode):
   A  residuals, row weights W and e, the SOLVED test's norms, G^T z, the reduced matrix
      H = P + G^T W_G G + diag(W_lb + W_ub + delta) and C^T (W r + e r_c) of the predictor;
      then H's Cholesky factor and the predictor's dx;
   B  the predictor's ds, dz (dt, dw), its step length and the sums that give the complementarity
-     at that step (sum (s + a ds)(z + a dz) expanded in a);
-  C  the corrector's right-hand side C^T (W r + e r_c), then its dx from the same factor;
-  D  the corrector's ds, dz (dt, dw) and its step length;
-  E  the step, where the member moves.
-The arithmetic is fixed.py's (ipm.py's iteration), reordered only in its sums; the rule that a
+     at that step (sum (s + a ds)(z + a dz) expanded in a); and the corrector's right-hand side
+     in two parts, since its row values are affine in sigma_mu (unknown until B ends):
+     Wr = Wr_pred + c + sigma_mu u, with c from the predictor's products ds dz (dt dw) and
+     u = e (- W / w); B sums -dual - C^T (Wr_pred + c) and C^T u, then the corrector's dx comes
+     from the same factor. (A's C^T Wr_pred plus a sum of C^T c would save B a sum, but that
+     order lost members their convergence in float64, 1-2 of the tests' 60 controller QPs: near
+     convergence its sums differed from the rows' by up to 3e-7);
+  C  the corrector's ds, dz (dt, dw) and its step length;
+  D  the step, where the member moves.
+The arithmetic is fixed.py's (ipm.py's iteration), reordered in its sums and in the corrector's
+Wr, which fixed.py forms row by row and B groups by its sigma_mu term; the rule that a
 member stays at its first solved and at its last finite iterate, and the loop's end once an
 iteration moves none of the block's members (fixed.while_moving), are kept. Everything outside the
 loop is fixed.py's: equilibration, starting point, classification, unscaling (fixed._solve with
@@ -75,13 +81,12 @@ class _Scratch(NamedTuple):  # per-row values one pass leaves for a later one: (
     primal: object  # present (C x + s - d - t)
     W: object
     e: object
-    ds: object  # the predictor's, then the corrector's
-    dz: object  # the predictor's
-    Wr: object  # the corrector's W r + e r_c - W (r_ct + t r_e) / w
+    ds: object  # the corrector's
+    Wr: object  # W r + e r_c - W (r_ct + t r_e) / w: the predictor's, then the corrector's less its sigma_mu term
     elastic: object  # (m,) z + w - penalty, or None
-    dt: object  # (m,) the predictor's, then the corrector's, or None
+    dt: object  # (m,) the corrector's, or None
     dw: object
-    r_ct: object  # (m,) the corrector's t w target
+    r_ct: object  # (m,) the corrector's t w target less sigma_mu
 
 
 class _Outputs(NamedTuple):
@@ -213,12 +218,6 @@ def _kernel(treedef, n, m, elastic, *refs):
             Wr = Wr - W * ((r_ct + v.t * residual) / v.w)
         return Wr
 
-    def stored(row, r):  # (W, e, primal, elastic residual) of a row, as pass A stored them
-        return sc.W[r], sc.e[r], sc.primal[r], sc.elastic[r] if is_elastic(row) else None
-
-    def solve(factor, dual, CTWr):  # dx of fixed._direction: H^-1 (-dual - C^T Wr)
-        return unrolled.substitute(factor, [-a - b for a, b in zip(dual, CTWr)])
-
     def pass_a(x, H):
         """Residuals, weights, norms, G^T z, H and the predictor's C^T Wr."""
 
@@ -242,8 +241,8 @@ def _kernel(treedef, n, m, elastic, *refs):
             primal = v.p * primal
             e = v.p / denominator
             W = v.z * e
-            sc.primal[r], sc.W[r], sc.e[r] = primal, W, e
             Wr = combine(row, v, W, e, primal, residual, r_c, -v.t * v.w if is_elastic(row) else None)
+            sc.primal[r], sc.W[r], sc.e[r], sc.Wr[r] = primal, W, e, Wr
             return (row.spread(CTz, v.z), row.spread(CTWr, Wr), row.gram(H, W), comp + v.s * v.z,
                     jnp.maximum(primal_max, jnp.abs(primal)), jnp.maximum(Cx_max, jnp.abs(v.p * Cx)),
                     elastic_max, penalty_t)
@@ -263,50 +262,43 @@ def _kernel(treedef, n, m, elastic, *refs):
         H = [[zeros + delta if j == k else zeros for k in range(j + 1)] for j in range(n)]
         return jax.lax.fori_loop(0, n, body, ([zeros] * n, H))
 
-    def pass_b(dx):
-        """The predictor's ds, dz (dt, dw) stored; its step ratio and the complementarity's terms in a."""
+    def unit(row, v, W, e):  # u: the corrector's Wr per unit of sigma_mu (combine's r_c and r_ct terms)
+        return e - W / v.w if is_elastic(row) else e
+
+    def pass_b(dx, minus_dual):
+        """The predictor's step ratio and the complementarity's terms in a; the corrector's Wr
+        less its sigma_mu term, Wr_pred + c (c from the predictor's products ds dz, dt dw), stored
+        (and r_ct less sigma_mu); the corrector's right-hand side less its sigma_mu term,
+        -dual - C^T (Wr_pred + c), and that term's C^T u (module docstring)."""
 
         def body(row, r, c):
-            ratio, linear, quadratic = c
+            ratio, linear, quadratic, rhs, CTu = c
             v = read(row, r)
+            W, e, Wr = sc.W[r], sc.e[r], sc.Wr[r]
             r_ct = None if not is_elastic(row) else -v.t * v.w
-            Wr = combine(row, v, *stored(row, r), -v.s * v.z, r_ct)
             ds, dz, dt, dw = direction(row, r, v, row.dot(dx), Wr, r_ct)
-            sc.ds[r], sc.dz[r] = ds, dz
             ratio = _pair_ratio(ratio, v.s, ds, v.z, dz)
             linear, quadratic = linear + v.s * dz + ds * v.z, quadratic + ds * dz
+            Wr = Wr - e * (ds * dz)
             if is_elastic(row):
-                sc.dt[r], sc.dw[r] = dt, dw
                 ratio = _pair_ratio(ratio, v.t, dt, v.w, dw)
                 linear, quadratic = linear + v.t * dw + dt * v.w, quadratic + dt * dw
-            return ratio, linear, quadratic
-
-        return _over_rows(inputs.G, n, body, (jnp.full_like(pairs, jnp.inf), zeros, zeros))
-
-    def pass_c(sigma_mu):
-        """The corrector's Wr (and r_ct) stored, and C^T Wr."""
-
-        def body(row, r, CTWr):
-            v = read(row, r)
-            r_c = v.p * (sigma_mu - v.s * v.z - sc.ds[r] * sc.dz[r])
-            r_ct = None
-            if is_elastic(row):
-                r_ct = sigma_mu - v.t * v.w - sc.dt[r] * sc.dw[r]
-                sc.r_ct[r] = r_ct
-            Wr = combine(row, v, *stored(row, r), r_c, r_ct)
+                Wr = Wr + W * ((dt * dw) / v.w)
+                sc.r_ct[r] = r_ct - dt * dw
             sc.Wr[r] = Wr
-            return row.spread(CTWr, Wr)
+            return ratio, linear, quadratic, row.spread(rhs, -Wr), row.spread(CTu, unit(row, v, W, e))
 
-        return _over_rows(inputs.G, n, body, [zeros] * n)
+        return _over_rows(inputs.G, n, body, (jnp.full_like(pairs, jnp.inf), zeros, zeros, minus_dual, [zeros] * n))
 
-    def pass_d(dx):
+    def pass_c(dx, sigma_mu):
         """The corrector's ds (dt, dw) stored, dz into the output; its step ratio and finiteness."""
 
         def body(row, r, c):
             ratio, finite = c
             v = read(row, r)
-            r_ct = sc.r_ct[r] if is_elastic(row) else None
-            ds, dz, dt, dw = direction(row, r, v, row.dot(dx), sc.Wr[r], r_ct)
+            r_ct = sc.r_ct[r] + sigma_mu if is_elastic(row) else None
+            Wr = sc.Wr[r] + sigma_mu * unit(row, v, sc.W[r], sc.e[r])
+            ds, dz, dt, dw = direction(row, r, v, row.dot(dx), Wr, r_ct)
             sc.ds[r], out.dz[r] = ds, dz
             ratio = _pair_ratio(ratio, v.s, ds, v.z, dz)
             finite = finite & _finite(ds, dz)
@@ -318,7 +310,7 @@ def _kernel(treedef, n, m, elastic, *refs):
 
         return _over_rows(inputs.G, n, body, (jnp.full_like(pairs, jnp.inf), jnp.ones(pairs.shape, jnp.bool_)))
 
-    def pass_e(alpha, move):
+    def pass_d(alpha, move):
         """The step, where the member moves (G's rows not needed: every row alike)."""
 
         def moved(ref, direction, r):
@@ -353,17 +345,17 @@ def _kernel(treedef, n, m, elastic, *refs):
                   & (comp <= tol * (1.0 + jnp.abs(objective))))
         factor = unrolled.cholesky(H)
         mu = comp / pairs
-        affine = solve(factor, dual, CTWr)
-        ratio, linear, quadratic = pass_b(affine)
+        affine = unrolled.substitute(factor, [-a - b for a, b in zip(dual, CTWr)])
+        ratio, linear, quadratic, rhs, CTu = pass_b(affine, [-a for a in dual])
         alpha = jnp.minimum(1.0, ratio)
         mu_affine = (comp + alpha * (linear + alpha * quadratic)) / pairs
         sigma_mu = jnp.clip(mu_affine / mu, 0.0, 1.0) ** 3 * mu
-        dx = solve(factor, dual, pass_c(sigma_mu))
-        ratio, finite = pass_d(dx)
+        dx = unrolled.substitute(factor, [a - sigma_mu * b for a, b in zip(rhs, CTu)])
+        ratio, finite = pass_c(dx, sigma_mu)
         alpha = jnp.minimum(1.0, ipm._STEP_TO_BOUNDARY * jnp.minimum(1.0, ratio))
         new_x = [a + alpha * b for a, b in zip(x, dx)]
         move = ~solved & finite & reduce(jnp.logical_and, [_finite(a, b) for a, b in zip(dx, new_x)])
-        pass_e(alpha, move)
+        pass_d(alpha, move)
         for i in range(n):
             out.dx[i] = dx[i]
         x = [jnp.where(move, a, b) for a, b in zip(new_x, x)]
@@ -421,7 +413,7 @@ class _PallasLoop:
         row_m = rows(m) if elastic else None
         out_shape = _Outputs(x=rows(n), s=rows(M), z=rows(M), t=row_m, w=row_m,
                              taken=jax.ShapeDtypeStruct((padded,), jnp.int32), dx=rows(n), dz=rows(M),
-                             scratch=_Scratch(*[rows(M)] * 6, *[row_m] * 4))
+                             scratch=_Scratch(*[rows(M)] * 5, *[row_m] * 4))
 
         def spec(a):  # (..., padded) arrays in blocks (..., block) along the last axis; (1,) whole
             if a.shape == (1,):
