@@ -163,8 +163,9 @@ def test_rejects_what_the_kernel_cannot_run(problems):
 
 @pytest.mark.parametrize("dtype, elastic", [("float32", False), ("float64", False), ("float32", True)])
 def test_the_benchmarks_solver_lowers_to_triton(dtype, elastic):
-    """Every operation of the kernel has a Triton lowering and loads and stores (block,)
-    vectors: the Triton module is built on any machine (compiling it needs a GPU)."""
+    """Every operation of the kernels (the cold start's and the iterations') has a Triton
+    lowering and loads and stores (block,) vectors: the Triton modules are built on any machine
+    (compiling them needs a GPU)."""
     qp = controller_qps(np.random.default_rng(0), 300, dtype)
     solve = jax.jit(lambda qp: bench.SOLVERS["pallas"](qp, iterations=15, elastic=elastic))
     try:
@@ -173,7 +174,7 @@ def test_the_benchmarks_solver_lowers_to_triton(dtype, elastic):
         if "Triton compilation handler" not in str(error):
             raise
         pytest.skip("this jaxlib compiles Triton modules while lowering, which needs a GPU")
-    assert text.count("__gpu$xla.gpu.triton") == 1
+    assert text.count("__gpu$xla.gpu.triton") == 2
 
 
 ON_GPU = pytest.mark.skipif(jax.default_backend() != "gpu", reason="the kernel itself runs on a GPU")

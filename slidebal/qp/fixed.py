@@ -218,16 +218,18 @@ def while_moving(iterations, iteration, carry, busy=jnp.any):
     return carry, passes
 
 
-def _iterate(pr: ipm.Problem, pairs, start: ipm.Iterate, iterations, tol, delta):
-    """Up to `iterations` Mehrotra steps from `start`, a member staying at its first solved and
-    at its last finite iterate (module docstring), in XLA: (last iterate, steps taken (B,) int32,
-    the last direction's x (n, B) and z (M, B)).
+def _iterate(pr: ipm.Problem, pairs, warm_x, warm_z, iterations, tol, delta):
+    """Up to `iterations` Mehrotra steps from _initial_iterate's start (warm_x (n, B) and warm_z
+    (m, B) scaled, or None), a member staying at its first solved and at its last finite iterate
+    (module docstring), in XLA: (last iterate, steps taken (B,) int32, the last direction's x
+    (n, B) and z (M, B)).
 
     In two phases where the batch is large: the whole batch until at most B / COMPACT members
     still move, then those members alone, gathered into a batch of B / COMPACT, for the passes
     left (a pass costs in proportion to the members it carries; members are independent and a
     member that has once not moved never moves again, so the results are the one-phase loop's)."""
     B = pairs.shape[0]
+    start = _initial_iterate(pr, pairs, delta, pr.penalty is not None, warm_x, warm_z)
 
     def iteration_of(pr, pairs):
         def iteration(carry):
@@ -264,8 +266,8 @@ def _iterate(pr: ipm.Problem, pairs, start: ipm.Iterate, iterations, tol, delta)
 def _solve_batch(qp: QP, warm_x, warm_z, iterations, tol, tol_inf, delta, penalty, elastic, ruiz_passes, scale_cost,
                  loop):
     """qp: batch-first arrays with A (B, 0, n), b (B, 0). The scaling is ipm.py's, done on the
-    batch-first data; the scaled problem is then moved to batch-last for the iterations, which
-    `loop` runs (_iterate's signature and return; hashable, it is static)."""
+    batch-first data; the scaled problem is then moved to batch-last for the starting point and
+    the iterations, which `loop` runs (_iterate's signature and return; hashable, it is static)."""
     m = qp.G.shape[1]
     scaled, sc = jax.vmap(lambda qp: equilibrate(qp, ruiz_passes, scale_cost))(qp)
     scaled, sc = jax.tree.map(_batch_last, (scaled, sc))
@@ -276,10 +278,9 @@ def _solve_batch(qp: QP, warm_x, warm_z, iterations, tol, tol_inf, delta, penalt
         present=present.astype(d.dtype), A=scaled.A, b=scaled.b,
         penalty=(sc.cost * penalty / sc.rows_G) if elastic else None)
     pairs = jnp.maximum(jnp.sum(pr.present, axis=0) + (m if elastic else 0), 1.0)  # (B,)
-    start = _initial_iterate(pr, pairs, delta, elastic,
-                             None if warm_x is None else _batch_last(warm_x) / sc.cols,
-                             None if warm_z is None else _batch_last(warm_z) * sc.cost / sc.rows_G)
-    it, taken, dx, dz = loop(pr, pairs, start, iterations, tol, delta)
+    it, taken, dx, dz = loop(pr, pairs, None if warm_x is None else _batch_last(warm_x) / sc.cols,
+                             None if warm_z is None else _batch_last(warm_z) * sc.cost / sc.rows_G,
+                             iterations, tol, delta)
     step = ipm.Iterate(dx, None, dz, it.y, None, None)  # all that ipm._classify reads of it
     status = jax.vmap(ipm._classify, in_axes=(-1, -1, -1, -1, None, None))(
         pr, it, _residuals(pr, it), step, tol, tol_inf)

@@ -4,7 +4,8 @@ each thread its own members, the rows of C x <= d streamed.
 Why. solve_qp_fixed's iteration is elementwise over the batch, yet XLA splits it into some 30
 kernels per iteration that pass the batch's intermediates through GPU memory (about 30 KB per
 problem per iteration at the benchmark's shape, slidebal.qp.deviceless), so the iteration is bound
-by memory traffic. Here one pallas_call runs every iteration.
+by memory traffic. Here one pallas_call runs every iteration, and the starting point before them
+(the cold start's x, a solve of its own, in a second and smaller kernel).
 
 How. A program solves `block` members; every value of a member is a (block,) vector, so that a
 thread holds block / (32 x warps) members' values in its registers (LAYOUT: two float32 members
@@ -34,9 +35,12 @@ The passes, for an iterate (x, s, z) (and t, w in the elastic mode):
 The arithmetic is fixed.py's (ipm.py's iteration), reordered in its sums and in the corrector's
 Wr, which fixed.py forms row by row and B groups by its sigma_mu term; the rule that a
 member stays at its first solved and at its last finite iterate, and the loop's end once an
-iteration moves none of the block's members (fixed.while_moving), are kept. Everything outside the
-loop is fixed.py's: equilibration, starting point, classification, unscaling (fixed._solve with
-this loop). One difference: a member moves when its direction and new x are finite; a new slack
+iteration moves none of the block's members (fixed.while_moving), are kept. So is the starting
+point (fixed._initial_iterate): the cold start's x in _start_kernel, then two passes over the
+rows before the loop, s = d - C x and z with their least values, then both shifted. In XLA, as in
+fixed.py, are the equilibration, classification and unscaling (fixed._solve with this loop):
+compiled for an H100 (B 65536, float32), the kernels that XLA runs around the two read and write
+26 KB a problem (42 KB with the starting point in XLA, 2026-12-21). One difference: a member moves when its direction and new x are finite; a new slack
 or multiplier that overflowed from finite values would not stop it (fixed.py tests them too).
 
 Scope: problems with at least one row of G, in the plain and the elastic mode; float32 and float64.
@@ -67,11 +71,8 @@ class _Inputs(NamedTuple):  # one block's inputs
     penalty: object  # (m, block) the elastic mode's, or None
     norms: object  # (3, block) |d|_inf, |q|_inf, |penalty|_inf (0 without elastic)
     pairs: object  # (block,)
-    x: object  # (n, block) the start
-    s: object  # (M, block)
-    z: object  # (M, block)
-    t: object  # (m, block) or None
-    w: object  # (m, block) or None
+    x: object  # (n, block) the start's x: the warm start's, or _start_kernel's
+    warm_z: object  # (m, block) the warm start's z on G's rows, or None
     iterations: object  # (1,) int32
     tol: object  # (1,)
     delta: object  # (1,)
@@ -173,6 +174,50 @@ def _finite(*values):
     return reduce(jnp.logical_and, [jnp.isfinite(v) for v in values])
 
 
+def _with_P(P, x, delta):
+    """(P x, the lower triangle of P + delta I) for a block's P (n, n, block) and a vector x, a row
+    of P at a time."""
+    n, zeros = len(x), jnp.zeros_like(x[0])
+
+    def body(i, c):
+        Px, H = c
+        row = [P[i, j] for j in range(n)]
+        Px_i = reduce(jnp.add, [a * b for a, b in zip(row, x)])
+        Px = [a + jnp.where(i == j, Px_i, 0.0) for j, a in enumerate(Px)]
+        return Px, [[h + jnp.where(i == j, row[k], 0.0) for k, h in enumerate(H_j)] for j, H_j in enumerate(H)]
+
+    H = [[zeros + delta if j == k else zeros for k in range(j + 1)] for j in range(n)]
+    return jax.lax.fori_loop(0, n, body, ([zeros] * n, H))
+
+
+class _StartInputs(NamedTuple):  # one block's inputs to _start_kernel: _Inputs' fields of those names
+    P: object
+    q: object
+    G: object
+    d: object
+    present: object
+    delta: object
+
+
+def _start_kernel(treedef, *refs, n):
+    """One block: the cold start's x (n, block), the solution of (P + C^T diag(present) C +
+    delta I) x = C^T (present d) - q, the reduced system with unit row weights
+    (fixed._initial_iterate). A kernel of its own: in _kernel, its Cholesky factor beside the
+    iteration's tripled the kernel's compile time (46 s to 145 s for an H100, float32)."""
+    inputs, x = jax.tree.unflatten(treedef, refs)
+    delta = inputs.delta[0]
+
+    def body(row, r, c):
+        H, rhs = c
+        p = inputs.present[r]
+        return row.gram(H, p), row.spread(rhs, p * inputs.d[r])
+
+    _, H = _with_P(inputs.P, [jnp.zeros_like(inputs.q[0])] * n, delta)
+    H, rhs = _over_rows(inputs.G, n, body, (H, [-inputs.q[i] for i in range(n)]))
+    for i, x_i in enumerate(unrolled.substitute(unrolled.cholesky(H), rhs)):
+        x[i] = x_i
+
+
 class _Row(NamedTuple):
     """A row's slack, multiplier and presence (and t, w in an elastic row of G), as read."""
 
@@ -183,7 +228,7 @@ class _Row(NamedTuple):
     w: object = None
 
 
-def _kernel(treedef, n, m, elastic, *refs):
+def _kernel(treedef, *refs, n, m, elastic):
     """One block: the iterations from the start (module docstring)."""
     inputs, out = jax.tree.unflatten(treedef, refs)
     sc = out.scratch
@@ -248,19 +293,6 @@ def _kernel(treedef, n, m, elastic, *refs):
                     elastic_max, penalty_t)
 
         return _over_rows(inputs.G, n, body, ([zeros] * n, [zeros] * n, H, zeros, zeros, zeros, zeros, zeros))
-
-    def with_P(x):
-        """(P x, the lower triangle of P + delta I), a row of P at a time."""
-
-        def body(i, c):
-            Px, H = c
-            row = [inputs.P[i, j] for j in range(n)]
-            Px_i = reduce(jnp.add, [a * b for a, b in zip(row, x)])
-            Px = [a + jnp.where(i == j, Px_i, 0.0) for j, a in enumerate(Px)]
-            return Px, [[h + jnp.where(i == j, row[k], 0.0) for k, h in enumerate(H_j)] for j, H_j in enumerate(H)]
-
-        H = [[zeros + delta if j == k else zeros for k in range(j + 1)] for j in range(n)]
-        return jax.lax.fori_loop(0, n, body, ([zeros] * n, H))
 
     def unit(row, v, W, e):  # u: the corrector's Wr per unit of sigma_mu (combine's r_c and r_ct terms)
         return e - W / v.w if is_elastic(row) else e
@@ -331,7 +363,7 @@ def _kernel(treedef, n, m, elastic, *refs):
 
     def iteration(carry):
         x, taken = carry
-        Px, H = with_P(x)
+        Px, H = _with_P(inputs.P, x, delta)
         CTz, CTWr, H, comp, primal_max, Cx_max, elastic_max, penalty_t = pass_a(x, H)
         dual = [a + b + c for a, b, c in zip(Px, q, CTz)]
         objective = reduce(jnp.add, [x_i * (0.5 * a + b) for x_i, a, b in zip(x, Px, q)]) + penalty_t
@@ -361,18 +393,46 @@ def _kernel(treedef, n, m, elastic, *refs):
         x = [jnp.where(move, a, b) for a, b in zip(new_x, x)]
         return (x, taken + move), move
 
-    def start(r):  # the start's slacks and multipliers into the outputs, dz zeroed
-        out.s[r], out.z[r], out.dz[r] = inputs.s[r], inputs.z[r], zeros
+    def start(x):
+        """fixed._initial_iterate's slacks and multipliers for x into the outputs, dz zeroed: s =
+        d - C x and z = -s (the warm z on G's rows), each shifted above 0 over the present rows
+        (in the elastic mode z capped on G's rows at half the penalty, w = penalty - z, t the mean
+        complementarity over w)."""
 
-    def start_elastic(k):
-        out.t[k], out.w[k] = inputs.t[k], inputs.w[k]
+        def raw(row, r, c):  # unshifted s, z stored; their least values on present rows
+            least_s, least_z = c
+            s = inputs.d[r] - row.dot(x)
+            z = inputs.warm_z[r] if inputs.warm_z is not None and isinstance(row, _GRow) else -s
+            out.s[r], out.z[r] = s, z
+            present = inputs.present[r] > 0
+            return (jnp.minimum(least_s, jnp.where(present, s, jnp.inf)),
+                    jnp.minimum(least_z, jnp.where(present, z, jnp.inf)))
 
-    _for_each(m + 2 * n, start)
-    if elastic:
-        _for_each(m, start_elastic)
+        least_s, least_z = _over_rows(inputs.G, n, raw, (jnp.full_like(pairs, jnp.inf),) * 2)
+
+        def shift(v, least):  # ipm._shift_positive
+            return jnp.where(least > 0, v, v + 1.0 - least)
+
+        def shifted(row, r, complementarity):
+            p = inputs.present[r]
+            s, z = p * shift(out.s[r], least_s) + (1.0 - p), p * shift(out.z[r], least_z)
+            if is_elastic(row):
+                z = jnp.minimum(z, 0.5 * inputs.penalty[r])
+                out.w[r] = inputs.penalty[r] - z
+            out.s[r], out.z[r], out.dz[r] = s, z, zeros
+            return complementarity + s * z
+
+        complementarity = _over_rows(inputs.G, n, shifted, zeros)
+        if elastic:
+            def t(k):
+                out.t[k] = complementarity / pairs / out.w[k]
+
+            _for_each(m, t)
+
+    x0 = [inputs.x[i] for i in range(n)]
+    start(x0)
     for i in range(n):
         out.dx[i] = zeros
-    x0 = [inputs.x[i] for i in range(n)]
     (x, taken), _ = fixed.while_moving(inputs.iterations[0], iteration, (x0, jnp.zeros(pairs.shape, jnp.int32)),
                                        busy=lambda move: jnp.max(move.astype(jnp.float32)) > 0)
     for i in range(n):
@@ -390,49 +450,54 @@ class _PallasLoop:
     warps: int
     interpret: bool
 
-    def __call__(self, pr: ipm.Problem, pairs, start: ipm.Iterate, iterations, tol, delta):
+    def __call__(self, pr: ipm.Problem, pairs, warm_x, warm_z, iterations, tol, delta):
         (m, n), B = pr.G.shape[:2], pairs.shape[0]
         padded = B + (-B % self.block)
-        elastic = start.t is not None
+        elastic = pr.penalty is not None
 
         def pad(a):  # the batch (last axis) padded with its last member
             return None if a is None else jnp.pad(a, [(0, 0)] * (a.ndim - 1) + [(0, padded - B)], mode="edge")
 
+        def rows(k):
+            return jax.ShapeDtypeStruct((k, padded), pr.q.dtype)
+
+        P, q, G, d, present, delta = pad(pr.P), pad(pr.q), pad(pr.G), pad(pr.d), pad(pr.present), jnp.reshape(delta, (1,))
+        x = pad(warm_x) if warm_x is not None else self._call(
+            partial(_start_kernel, n=n), _StartInputs(P, q, G, d, present, delta), rows(n))
         norms = jnp.stack([jnp.max(jnp.abs(pr.d), axis=0), jnp.max(jnp.abs(pr.q), axis=0),
                            jnp.max(jnp.abs(pr.penalty), axis=0) if elastic else jnp.zeros_like(pairs)])
-        inputs = _Inputs(P=pad(pr.P), q=pad(pr.q), G=pad(pr.G), d=pad(pr.d), present=pad(pr.present),
-                         penalty=pad(pr.penalty), norms=pad(norms), pairs=pad(pairs), x=pad(start.x),
-                         s=pad(start.s), z=pad(start.z), t=pad(start.t), w=pad(start.w),
-                         iterations=jnp.reshape(iterations, (1,)), tol=jnp.reshape(tol, (1,)),
-                         delta=jnp.reshape(delta, (1,)))
-        dtype, M = pr.q.dtype, m + 2 * n
-
-        def rows(k):
-            return jax.ShapeDtypeStruct((k, padded), dtype)
-
-        row_m = rows(m) if elastic else None
+        inputs = _Inputs(P=P, q=q, G=G, d=d, present=present, penalty=pad(pr.penalty), norms=pad(norms),
+                         pairs=pad(pairs), x=x, warm_z=pad(warm_z), iterations=jnp.reshape(iterations, (1,)),
+                         tol=jnp.reshape(tol, (1,)), delta=delta)
+        M, row_m = m + 2 * n, rows(m) if elastic else None
         out_shape = _Outputs(x=rows(n), s=rows(M), z=rows(M), t=row_m, w=row_m,
                              taken=jax.ShapeDtypeStruct((padded,), jnp.int32), dx=rows(n), dz=rows(M),
                              scratch=_Scratch(*[rows(M)] * 5, *[row_m] * 4))
+        o = self._call(partial(_kernel, n=n, m=m, elastic=elastic), inputs, out_shape)
+        cut = partial(jax.tree.map, lambda a: a[..., :B])
+        it = ipm.Iterate(*cut((o.x, o.s, o.z)), pr.b, *cut((o.t, o.w)))
+        return it, o.taken[:B], o.dx[:, :B], o.dz[:, :B]
 
-        def spec(a):  # (..., padded) arrays in blocks (..., block) along the last axis; (1,) whole
+    def _call(self, kernel, inputs, out_shape):
+        """kernel(treedef, *refs) as a pallas_call over the blocks of the batch: inputs and
+        out_shape pytrees of (..., padded) arrays, cut into blocks along the last axis, and of (1,)
+        arrays passed whole; returns out_shape's tree of results."""
+
+        def spec(a):
             if a.shape == (1,):
                 return pl.BlockSpec((1,), lambda b: (0,))
             leading = (0,) * (a.ndim - 1)
             return pl.BlockSpec(a.shape[:-1] + (self.block,), lambda b: leading + (b,))
 
         flat_in, flat_out = jax.tree.leaves(inputs), jax.tree.leaves(out_shape)
-        treedef = jax.tree.structure((inputs, out_shape))
         outputs = pl.pallas_call(
-            partial(_kernel, treedef, n, m, elastic), grid=(padded // self.block,), out_shape=flat_out,
+            partial(kernel, jax.tree.structure((inputs, out_shape))),
+            grid=(flat_out[0].shape[-1] // self.block,), out_shape=flat_out,
             in_specs=[spec(a) for a in flat_in], out_specs=[spec(o) for o in flat_out],
             compiler_params=pltriton.CompilerParams(num_warps=self.warps, num_stages=1),
             interpret=self.interpret,
         )(*flat_in)
-        o = jax.tree.unflatten(jax.tree.structure(out_shape), outputs)
-        cut = partial(jax.tree.map, lambda a: a[..., :B])
-        it = ipm.Iterate(*cut((o.x, o.s, o.z)), pr.b, *cut((o.t, o.w)))
-        return it, o.taken[:B], o.dx[:, :B], o.dz[:, :B]
+        return jax.tree.unflatten(jax.tree.structure(out_shape), outputs)
 
 
 # (block, warps) by dtype: two float32 members a thread ran fastest (H200, B = 65536); two float64
