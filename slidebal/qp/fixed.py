@@ -28,7 +28,8 @@ residual creep above tol again: of 8192 random controller QPs, 1.4% solved at so
 up to 20 were no longer solved at 20), and at its last finite iterate when a
 step is non-finite (the step from that iterate is the same every time, so it stays there; the
 status is then NUMERICAL_ERROR). `Solution.iterations` counts the steps a member took, as
-solve_qp's does. pallas.py runs the same iterations in one GPU kernel, through _solve's `loop`.
+solve_qp's does. pallas.py runs the same scaling, start and iterations in two GPU kernels, through
+_solve's `solve`.
 """
 
 from functools import partial, reduce
@@ -37,7 +38,7 @@ import jax
 import jax.numpy as jnp
 
 from slidebal.qp import ipm, unrolled
-from slidebal.qp.scaling import equilibrate
+from slidebal.qp.scaling import Scaling, equilibrate
 from slidebal.qp.solver import _dtype
 from slidebal.qp.types import QP, Solution, Status
 
@@ -218,18 +219,16 @@ def while_moving(iterations, iteration, carry, busy=jnp.any):
     return carry, passes
 
 
-def _iterate(pr: ipm.Problem, pairs, warm_x, warm_z, iterations, tol, delta):
-    """Up to `iterations` Mehrotra steps from _initial_iterate's start (warm_x (n, B) and warm_z
-    (m, B) scaled, or None), a member staying at its first solved and at its last finite iterate
-    (module docstring), in XLA: (last iterate, steps taken (B,) int32, the last direction's x
-    (n, B) and z (M, B)).
+def _iterate(pr: ipm.Problem, pairs, start: ipm.Iterate, iterations, tol, delta):
+    """Up to `iterations` Mehrotra steps from `start`, a member staying at its first solved and
+    at its last finite iterate (module docstring), in XLA: (last iterate, steps taken (B,) int32,
+    the last direction's x (n, B) and z (M, B)).
 
     In two phases where the batch is large: the whole batch until at most B / COMPACT members
     still move, then those members alone, gathered into a batch of B / COMPACT, for the passes
     left (a pass costs in proportion to the members it carries; members are independent and a
     member that has once not moved never moves again, so the results are the one-phase loop's)."""
     B = pairs.shape[0]
-    start = _initial_iterate(pr, pairs, delta, pr.penalty is not None, warm_x, warm_z)
 
     def iteration_of(pr, pairs):
         def iteration(carry):
@@ -262,25 +261,37 @@ def _iterate(pr: ipm.Problem, pairs, warm_x, warm_z, iterations, tol, delta):
     return jax.tree.map(scatter, carry, rest)
 
 
-@partial(jax.jit, static_argnames=("elastic", "ruiz_passes", "scale_cost", "loop"))
-def _solve_batch(qp: QP, warm_x, warm_z, iterations, tol, tol_inf, delta, penalty, elastic, ruiz_passes, scale_cost,
-                 loop):
-    """qp: batch-first arrays with A (B, 0, n), b (B, 0). The scaling is ipm.py's, done on the
-    batch-first data; the scaled problem is then moved to batch-last for the starting point and
-    the iterations, which `loop` runs (_iterate's signature and return; hashable, it is static)."""
-    m = qp.G.shape[1]
-    scaled, sc = jax.vmap(lambda qp: equilibrate(qp, ruiz_passes, scale_cost))(qp)
-    scaled, sc = jax.tree.map(_batch_last, (scaled, sc))
-    d = jnp.concatenate([scaled.h, -scaled.lb, scaled.ub])  # (M, B)
+def problem(P, q, G, d, sc: Scaling, penalty, elastic) -> tuple[ipm.Problem, jnp.ndarray]:
+    """The batch-last problem that the iterations solve, from its scaled data (d = [h; -lb; ub]
+    (M, B), infinite on absent rows) and scaling, and its pairs (B,): the present rows, and m more
+    in the elastic mode."""
+    m = G.shape[0]
     present = jnp.isfinite(d)
-    pr = ipm.Problem(
-        P=scaled.P, q=scaled.q, G=scaled.G, d=jnp.where(present, d, 0.0),
-        present=present.astype(d.dtype), A=scaled.A, b=scaled.b,
-        penalty=(sc.cost * penalty / sc.rows_G) if elastic else None)
-    pairs = jnp.maximum(jnp.sum(pr.present, axis=0) + (m if elastic else 0), 1.0)  # (B,)
-    it, taken, dx, dz = loop(pr, pairs, None if warm_x is None else _batch_last(warm_x) / sc.cols,
-                             None if warm_z is None else _batch_last(warm_z) * sc.cost / sc.rows_G,
-                             iterations, tol, delta)
+    pr = ipm.Problem(P=P, q=q, G=G, d=jnp.where(present, d, 0.0), present=present.astype(d.dtype),
+                     A=jnp.zeros((0,) + G.shape[1:], G.dtype), b=jnp.zeros((0,) + q.shape[1:], q.dtype),
+                     penalty=(sc.cost * penalty / sc.rows_G) if elastic else None)
+    return pr, jnp.maximum(jnp.sum(pr.present, axis=0) + (m if elastic else 0), 1.0)
+
+
+def _scale_and_iterate(qp: QP, warm_x, warm_z, iterations, tol, delta, penalty, elastic, ruiz_passes, scale_cost):
+    """ipm.py's scaling on the batch-first data, then the starting point and the iterations in
+    XLA, batch-last: (problem, scaling, _iterate's return)."""
+    scaled, sc = jax.tree.map(_batch_last, jax.vmap(lambda qp: equilibrate(qp, ruiz_passes, scale_cost))(qp))
+    pr, pairs = problem(scaled.P, scaled.q, scaled.G, jnp.concatenate([scaled.h, -scaled.lb, scaled.ub]), sc,
+                        penalty, elastic)
+    start = _initial_iterate(pr, pairs, delta, elastic, None if warm_x is None else _batch_last(warm_x) / sc.cols,
+                             None if warm_z is None else _batch_last(warm_z) * sc.cost / sc.rows_G)
+    return pr, sc, _iterate(pr, pairs, start, iterations, tol, delta)
+
+
+@partial(jax.jit, static_argnames=("elastic", "ruiz_passes", "scale_cost", "solve"))
+def _solve_batch(qp: QP, warm_x, warm_z, iterations, tol, tol_inf, delta, penalty, elastic, ruiz_passes, scale_cost,
+                 solve):
+    """qp: batch-first arrays with A (B, 0, n), b (B, 0). `solve` (_scale_and_iterate's signature
+    and return; hashable, it is static) scales it, starts and iterates; the status and the
+    unscaled solution follow here."""
+    pr, sc, (it, taken, dx, dz) = solve(qp, warm_x, warm_z, iterations, tol, delta, penalty, elastic, ruiz_passes,
+                                        scale_cost)
     step = ipm.Iterate(dx, None, dz, it.y, None, None)  # all that ipm._classify reads of it
     status = jax.vmap(ipm._classify, in_axes=(-1, -1, -1, -1, None, None))(
         pr, it, _residuals(pr, it), step, tol, tol_inf)
@@ -304,13 +315,13 @@ def solve_qp_fixed(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None,
     member took, `status` is SOLVED where the final iterate passes solve_qp's tolerances.
     Jit-able with elastic, ruiz_passes and scale_cost static; the dtype follows the inputs.
     """
-    return _solve(_iterate, P, q, G, h, lb, ub, iterations, tol, tol_inf, regularization, elastic, penalty,
+    return _solve(_scale_and_iterate, P, q, G, h, lb, ub, iterations, tol, tol_inf, regularization, elastic, penalty,
                   warm_start, ruiz_passes, scale_cost)
 
 
-def _solve(loop, P, q, G, h, lb, ub, iterations, tol, tol_inf, regularization, elastic, penalty, warm_start,
+def _solve(solve, P, q, G, h, lb, ub, iterations, tol, tol_inf, regularization, elastic, penalty, warm_start,
            ruiz_passes, scale_cost) -> Solution:
-    """solve_qp_fixed with its iterations run by `loop` (_solve_batch)."""
+    """solve_qp_fixed with its scaling, start and iterations run by `solve` (_solve_batch)."""
     x0, z0 = (None, None) if warm_start is None else warm_start
     values = (P, q, G, h, lb, ub, x0, z0)
     dtype = _dtype(values)
@@ -320,4 +331,4 @@ def _solve(loop, P, q, G, h, lb, ub, iterations, tol, tol_inf, regularization, e
     qp = QP(P, q, G, h, jnp.zeros((B, 0, n), dtype), jnp.zeros((B, 0), dtype), lb, ub)
     options = [jnp.asarray(o, dtype) for o in (opt.tol, opt.tol_inf, opt.regularization, penalty)]
     return _solve_batch(qp, x0, z0, jnp.asarray(iterations, jnp.int32), *options,
-                        elastic=elastic, ruiz_passes=opt.ruiz_passes, scale_cost=opt.scale_cost, loop=loop)
+                        elastic=elastic, ruiz_passes=opt.ruiz_passes, scale_cost=opt.scale_cost, solve=solve)

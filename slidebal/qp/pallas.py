@@ -4,8 +4,8 @@ each thread its own members, the rows of C x <= d streamed.
 Why. solve_qp_fixed's iteration is elementwise over the batch, yet XLA splits it into some 30
 kernels per iteration that pass the batch's intermediates through GPU memory (about 30 KB per
 problem per iteration at the benchmark's shape, slidebal.qp.deviceless), so the iteration is bound
-by memory traffic. Here one pallas_call runs every iteration, and the starting point before them
-(the cold start's x, a solve of its own, in a second and smaller kernel).
+by memory traffic. Here one pallas_call runs every iteration and the starting point, and a second,
+smaller one before it the scaling and the cold start's x (a solve of its own).
 
 How. A program solves `block` members; every value of a member is a (block,) vector, so that a
 thread holds block / (32 x warps) members' values in its registers (LAYOUT: two float32 members
@@ -35,13 +35,15 @@ The passes, for an iterate (x, s, z) (and t, w in the elastic mode):
 The arithmetic is fixed.py's (ipm.py's iteration), reordered in its sums and in the corrector's
 Wr, which fixed.py forms row by row and B groups by its sigma_mu term; the rule that a
 member stays at its first solved and at its last finite iterate, and the loop's end once an
-iteration moves none of the block's members (fixed.while_moving), are kept. So is the starting
-point (fixed._initial_iterate): the cold start's x in _start_kernel, then two passes over the
-rows before the loop, s = d - C x and z with their least values, then both shifted. In XLA, as in
-fixed.py, are the equilibration, classification and unscaling (fixed._solve with this loop):
-compiled for an H100 (B 65536, float32), the kernels that XLA runs around the two read and write
-26 KB a problem (42 KB with the starting point in XLA, 2026-12-21). One difference: a member moves when its direction and new x are finite; a new slack
-or multiplier that overflowed from finite values would not stop it (fixed.py tests them too).
+iteration moves none of the block's members (fixed.while_moving), are kept. So are the scaling
+(scaling.equilibrate's arithmetic in _start_kernel) and the starting point (fixed._initial_iterate:
+the cold start's x in _start_kernel, then two passes over the rows before the loop, s = d - C x
+and z with their least values, then both shifted). In XLA, as in fixed.py, are the moves to
+batch-last, classification and unscaling (fixed._solve with these kernels): compiled for an H100
+(B 65536, float32), the kernels XLA runs around the two read and write 10 KB a problem, where
+with the scaling and start in XLA they read and wrote 42 KB in 33 kernels (2026-12-21). One
+difference: a member moves when its direction and new x are finite; a new slack or multiplier
+that overflowed from finite values would not stop it (fixed.py tests them too).
 
 Scope: problems with at least one row of G, in the plain and the elastic mode; float32 and float64.
 """
@@ -56,6 +58,7 @@ from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as pltriton
 
 from slidebal.qp import fixed, ipm, unrolled
+from slidebal.qp.scaling import Scaling, _inverse_sqrt_norm
 from slidebal.qp.types import Solution
 
 # Throughout: n variables, m rows of G, M = m + 2n rows of C x <= d; every array of a block has
@@ -71,8 +74,8 @@ class _Inputs(NamedTuple):  # one block's inputs
     penalty: object  # (m, block) the elastic mode's, or None
     norms: object  # (3, block) |d|_inf, |q|_inf, |penalty|_inf (0 without elastic)
     pairs: object  # (block,)
-    x: object  # (n, block) the start's x: the warm start's, or _start_kernel's
-    warm_z: object  # (m, block) the warm start's z on G's rows, or None
+    x: object  # (n, block) the start's x (_start_kernel's)
+    warm_z: object  # (m, block) the warm start's z on G's rows, scaled, or None
     iterations: object  # (1,) int32
     tol: object  # (1,)
     delta: object  # (1,)
@@ -190,32 +193,107 @@ def _with_P(P, x, delta):
     return jax.lax.fori_loop(0, n, body, ([zeros] * n, H))
 
 
-class _StartInputs(NamedTuple):  # one block's inputs to _start_kernel: _Inputs' fields of those names
-    P: object
-    q: object
-    G: object
-    d: object
-    present: object
-    delta: object
+class _Caller(NamedTuple):  # one block's data as the caller gave it, batch-last
+    P: object  # (n, n, block)
+    q: object  # (n, block)
+    G: object  # (m, n, block)
+    h: object  # (m, block)
+    lb: object  # (n, block)
+    ub: object
+    warm_x: object  # (n, block) or None
+    warm_z: object  # (m, block) or None
+    delta: object  # (1,)
 
 
-def _start_kernel(treedef, *refs, n):
-    """One block: the cold start's x (n, block), the solution of (P + C^T diag(present) C +
-    delta I) x = C^T (present d) - q, the reduced system with unit row weights
-    (fixed._initial_iterate). A kernel of its own: in _kernel, its Cholesky factor beside the
+class _Start(NamedTuple):  # _start_kernel's outputs: the scaled problem, its scaling, the start
+    P: object  # (n, n, block) P_s
+    q: object  # (n, block)
+    G: object  # (m, n, block)
+    d: object  # (M, block) [h_s; -lb_s; ub_s], infinite on absent rows
+    cols: object  # (n, block) the scaling: D
+    rows_G: object  # (m, block) R_G
+    cost: object  # (block,) c
+    x: object  # (n, block) the start's x: the warm one scaled, or the cold start's
+    z: object  # (m, block) the warm start's z scaled, or None
+
+
+def _start_kernel(treedef, *refs, n, m, ruiz_passes, scale_cost):
+    """One block: scaling.equilibrate's scaled problem and scaling (its arithmetic, in its order),
+    and the start's x: the warm start's, or the cold start's, the solution of (P + C^T
+    diag(present) C + delta I) x = C^T (present d) - q, the reduced system with unit row weights
+    (fixed._initial_iterate). A kernel of its own: in _kernel, this Cholesky factor beside the
     iteration's tripled the kernel's compile time (46 s to 145 s for an H100, float32)."""
-    inputs, x = jax.tree.unflatten(treedef, refs)
-    delta = inputs.delta[0]
+    raw, out = jax.tree.unflatten(treedef, refs)
+    zeros = jnp.zeros_like(raw.q[0])
+
+    def row_max(row):  # scaling._row_max of a row's n entries
+        largest = reduce(jnp.maximum, [jnp.abs(v) for v in row], zeros)
+        return jnp.where(largest > 0, largest, 1.0)
+
+    def ruiz(cols):  # one pass: the KKT matrix's columns brought towards 1
+        def P_row(i, column_max):
+            scaled = [_pick(cols, i) * raw.P[i, j] * cols[j] for j in range(n)]
+            return [jnp.maximum(a, jnp.abs(v)) for a, v in zip(column_max, scaled)]
+
+        def G_row(k, column_max):
+            scaled = [raw.G[k, j] * cols[j] for j in range(n)]
+            largest = row_max(scaled)
+            return [jnp.maximum(a, jnp.abs(v / largest)) for a, v in zip(column_max, scaled)]
+
+        column_max = jax.lax.fori_loop(0, m, G_row, jax.lax.fori_loop(0, n, P_row, [zeros] * n))
+        return [c * _inverse_sqrt_norm(a) for c, a in zip(cols, column_max)]
+
+    cols = [zeros + 1.0] * n
+    for _ in range(ruiz_passes):
+        cols = ruiz(cols)
+    q = [c * raw.q[j] for j, c in enumerate(cols)]
+    diagonal = [jnp.abs(c * raw.P[j, j] * c) for j, c in enumerate(cols)]
+    largest_q = reduce(jnp.maximum, [jnp.abs(v) for v in q])
+    cost = 1.0 / jnp.maximum(1.0, jnp.maximum(reduce(jnp.add, diagonal) / n, largest_q)) if scale_cost else zeros + 1.0
+
+    def P_row(i, carry):
+        c_i = _pick(cols, i)
+        for j in range(n):
+            out.P[i, j] = cost * (c_i * raw.P[i, j] * cols[j])
+        return carry
+
+    def G_row(k, carry):
+        rows_G = 1.0 / row_max([raw.G[k, j] * cols[j] for j in range(n)])
+        for j in range(n):
+            out.G[k, j] = rows_G * raw.G[k, j] * cols[j]
+        out.d[k], out.rows_G[k] = rows_G * raw.h[k], rows_G
+        if raw.warm_z is not None:
+            out.z[k] = raw.warm_z[k] * cost / rows_G
+        return carry
+
+    jax.lax.fori_loop(0, n, P_row, 0)
+    jax.lax.fori_loop(0, m, G_row, 0)
+    for j, c in enumerate(cols):
+        out.q[j], out.cols[j] = cost * q[j], c
+        out.d[m + j], out.d[m + n + j] = -(raw.lb[j] / c), raw.ub[j] / c
+    out.cost[...] = cost
+    if raw.warm_x is not None:
+        x = [raw.warm_x[j] / c for j, c in enumerate(cols)]
+    else:
+        x = _cold_x(out, n, raw.delta[0])
+    for j in range(n):
+        out.x[j] = x[j]
+
+
+def _cold_x(scaled: _Start, n, delta):
+    """The cold start's x (_start_kernel) from the scaled problem's P, q, G and d."""
+
+    def present(r):
+        return jnp.isfinite(scaled.d[r])
 
     def body(row, r, c):
         H, rhs = c
-        p = inputs.present[r]
-        return row.gram(H, p), row.spread(rhs, p * inputs.d[r])
+        p = present(r).astype(H[0][0].dtype)
+        return row.gram(H, p), row.spread(rhs, jnp.where(present(r), scaled.d[r], 0.0))
 
-    _, H = _with_P(inputs.P, [jnp.zeros_like(inputs.q[0])] * n, delta)
-    H, rhs = _over_rows(inputs.G, n, body, (H, [-inputs.q[i] for i in range(n)]))
-    for i, x_i in enumerate(unrolled.substitute(unrolled.cholesky(H), rhs)):
-        x[i] = x_i
+    _, H = _with_P(scaled.P, [jnp.zeros_like(scaled.q[0])] * n, delta)
+    H, rhs = _over_rows(scaled.G, n, body, (H, [-scaled.q[i] for i in range(n)]))
+    return unrolled.substitute(unrolled.cholesky(H), rhs)
 
 
 class _Row(NamedTuple):
@@ -441,42 +519,49 @@ def _kernel(treedef, *refs, n, m, elastic):
 
 
 @dataclass(frozen=True)
-class _PallasLoop:
-    """fixed._iterate's signature and return, run as one pallas_call over blocks of `block`
-    members and `warps` warps (the batch padded to a multiple of it with copies of its last
-    member). Frozen, so that fixed._solve_batch's jit, to which it is static, caches on it."""
+class _PallasSolve:
+    """fixed._scale_and_iterate's signature and return, run as two pallas_calls (_start_kernel,
+    then _kernel) over blocks of `block` members and `warps` warps (the batch padded to a multiple
+    of it with copies of its last member). Frozen, so that fixed._solve_batch's jit, to which it
+    is static, caches on it."""
 
     block: int
     warps: int
     interpret: bool
 
-    def __call__(self, pr: ipm.Problem, pairs, warm_x, warm_z, iterations, tol, delta):
-        (m, n), B = pr.G.shape[:2], pairs.shape[0]
+    def __call__(self, qp, warm_x, warm_z, iterations, tol, delta, penalty, elastic, ruiz_passes, scale_cost):
+        (B, m, n), dtype = qp.G.shape, qp.q.dtype
         padded = B + (-B % self.block)
-        elastic = pr.penalty is not None
 
-        def pad(a):  # the batch (last axis) padded with its last member
-            return None if a is None else jnp.pad(a, [(0, 0)] * (a.ndim - 1) + [(0, padded - B)], mode="edge")
+        def pad(a):  # batch-first a batch-last, padded with copies of its last member
+            return None if a is None else jnp.pad(jnp.moveaxis(a, 0, -1), [(0, 0)] * (a.ndim - 1) + [(0, padded - B)],
+                                                   mode="edge")
 
         def rows(k):
-            return jax.ShapeDtypeStruct((k, padded), pr.q.dtype)
+            return jax.ShapeDtypeStruct((k, padded), dtype)
 
-        P, q, G, d, present, delta = pad(pr.P), pad(pr.q), pad(pr.G), pad(pr.d), pad(pr.present), jnp.reshape(delta, (1,))
-        x = pad(warm_x) if warm_x is not None else self._call(
-            partial(_start_kernel, n=n), _StartInputs(P, q, G, d, present, delta), rows(n))
+        M, row_m = m + 2 * n, rows(m) if elastic else None
+        raw = _Caller(*[pad(a) for a in (qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub, warm_x, warm_z)],
+                      jnp.reshape(delta, (1,)))
+        start = self._call(
+            partial(_start_kernel, n=n, m=m, ruiz_passes=ruiz_passes, scale_cost=scale_cost), raw,
+            _Start(P=jax.ShapeDtypeStruct((n, n, padded), dtype), q=rows(n),
+                   G=jax.ShapeDtypeStruct((m, n, padded), dtype), d=rows(M), cols=rows(n), rows_G=rows(m),
+                   cost=jax.ShapeDtypeStruct((padded,), dtype), x=rows(n), z=None if warm_z is None else rows(m)))
+        sc = Scaling(start.cols, start.rows_G, jnp.zeros((0, padded), dtype), start.cost)
+        pr, pairs = fixed.problem(start.P, start.q, start.G, start.d, sc, penalty, elastic)
         norms = jnp.stack([jnp.max(jnp.abs(pr.d), axis=0), jnp.max(jnp.abs(pr.q), axis=0),
                            jnp.max(jnp.abs(pr.penalty), axis=0) if elastic else jnp.zeros_like(pairs)])
-        inputs = _Inputs(P=P, q=q, G=G, d=d, present=present, penalty=pad(pr.penalty), norms=pad(norms),
-                         pairs=pad(pairs), x=x, warm_z=pad(warm_z), iterations=jnp.reshape(iterations, (1,)),
-                         tol=jnp.reshape(tol, (1,)), delta=delta)
-        M, row_m = m + 2 * n, rows(m) if elastic else None
+        inputs = _Inputs(P=pr.P, q=pr.q, G=pr.G, d=pr.d, present=pr.present, penalty=pr.penalty, norms=norms,
+                         pairs=pairs, x=start.x, warm_z=start.z, iterations=jnp.reshape(iterations, (1,)),
+                         tol=jnp.reshape(tol, (1,)), delta=raw.delta)
         out_shape = _Outputs(x=rows(n), s=rows(M), z=rows(M), t=row_m, w=row_m,
                              taken=jax.ShapeDtypeStruct((padded,), jnp.int32), dx=rows(n), dz=rows(M),
                              scratch=_Scratch(*[rows(M)] * 5, *[row_m] * 4))
         o = self._call(partial(_kernel, n=n, m=m, elastic=elastic), inputs, out_shape)
         cut = partial(jax.tree.map, lambda a: a[..., :B])
-        it = ipm.Iterate(*cut((o.x, o.s, o.z)), pr.b, *cut((o.t, o.w)))
-        return it, o.taken[:B], o.dx[:, :B], o.dz[:, :B]
+        it = ipm.Iterate(*cut((o.x, o.s, o.z)), pr.b[..., :B], *cut((o.t, o.w)))
+        return cut(pr), cut(sc), (it, o.taken[:B], o.dx[:, :B], o.dz[:, :B])
 
     def _call(self, kernel, inputs, out_shape):
         """kernel(treedef, *refs) as a pallas_call over the blocks of the batch: inputs and
@@ -526,5 +611,5 @@ def solve_qp_pallas(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None
             raise ValueError(f"{name} must be a power of 2, got {value}")
     if jnp.shape(G)[-2] == 0:
         raise ValueError("solve_qp_pallas needs at least one row of G")
-    return fixed._solve(_PallasLoop(block, warps, interpret), P, q, G, h, lb, ub, iterations, tol, tol_inf,
+    return fixed._solve(_PallasSolve(block, warps, interpret), P, q, G, h, lb, ub, iterations, tol, tol_inf,
                         regularization, elastic, penalty, warm_start, ruiz_passes, scale_cost)
