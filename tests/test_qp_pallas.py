@@ -3,12 +3,16 @@ same iteration in XLA) and Clarabel, and its lowering to Triton (built here, com
 GPU)."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from slidebal.qp import Status, bench, solve_qp_fixed, solve_qp_pallas, solve_reference
+from slidebal.qp import fixed as fixed_module
+from slidebal.qp import pallas as pallas_module
 from slidebal.qp.checks import objective
 from slidebal.qp.random_qp import controller_qps, random_qp
+from slidebal.qp.types import QP
 
 pytestmark = pytest.mark.usefixtures("x64")
 
@@ -95,6 +99,23 @@ def test_matches_clarabel_objective(problems, solved):
         member = _member(problems, i)
         f, f_ref = objective(member, solved.x[i]), objective(member, solve_reference(*member).x)
         assert abs(f - f_ref) <= 1e-6 * max(1.0, abs(f_ref)), (i, f, f_ref)
+
+
+@pytest.mark.parametrize("elastic", [False, True])
+def test_the_scaling_and_start_are_fixed_pys(problems, elastic):
+    """No iteration: the scaled problem, its scaling and the starting point of the two kernels
+    against scaling.equilibrate's and fixed._initial_iterate's, cold (plain) and warm (elastic)."""
+    B, n = problems.q.shape
+    qp = QP(*(jnp.asarray(a) for a in (problems.P, problems.q, problems.G, problems.h)),
+            jnp.zeros((B, 0, n)), jnp.zeros((B, 0)), jnp.asarray(problems.lb), jnp.asarray(problems.ub))
+    warm = (jnp.asarray(0.1 * problems.q), jnp.ones_like(problems.h)) if elastic else (None, None)
+    options = dict(iterations=0, tol=1e-8, delta=1e-9, penalty=1e5, elastic=elastic, ruiz_passes=3, scale_cost=True)
+    kernels, xla = [_numpy(jax.jit(lambda qp, warm: solve(qp, *warm, **options))(qp, warm))
+                    for solve in (pallas_module._PallasSolve(32, 1, True), fixed_module._scale_and_iterate)]
+    assert jax.tree.structure(kernels) == jax.tree.structure(xla)
+    for a, b in zip(jax.tree.leaves(kernels), jax.tree.leaves(xla)):
+        assert a.shape == b.shape
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13)
 
 
 def test_traced_iteration_counts_agree_with_solve_qp_fixed(problems):
