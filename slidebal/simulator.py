@@ -55,7 +55,7 @@ class Settings:
     # unsolved (metric qp_unsolved; docs/benchmarks.md, "The controller's own QPs, and float32").
     dtype: str = "float64"
     # jax backend: the batch QP solver of each control step, solve_qp_fixed ("fixed", XLA) or
-    # solve_qp_pallas ("pallas", the same iteration as one Triton kernel; a CUDA GPU only). On an
+    # solve_qp_pallas ("pallas", the same solver as two Triton kernels; a CUDA GPU only). On an
     # H200 pallas ran the closed loop 1.5x faster at 65536 instances (float32), fixed the 3362 of the
     # 41 x 41 basin sweep 1.6x faster (float64; docs/benchmarks.md)
     qp_solver: str = "fixed"

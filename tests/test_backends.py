@@ -93,9 +93,10 @@ def test_the_pallas_qp_solver_asks_for_a_gpu(cells):
         rollout_jax.rollout(cells, Settings(duration=0.04, qp_solver="pallas"))
 
 
-def test_the_pallas_qp_solver_is_one_triton_kernel_in_the_loop():
+def test_the_pallas_qp_solver_is_two_triton_kernels_in_the_loop():
     """The closed loop with qp_solver = "pallas", lowered for a CUDA GPU (built on any machine):
-    the batch's QPs of a control step are the one Triton call inside the time loop."""
+    the batch's QPs of a control step are the two Triton calls inside the time loop (the scaling
+    and start, then the iterations)."""
     settings = Settings(duration=0.02, dtype="float32", qp_solver="pallas")
     p = dataclasses.replace(BipedParams(), timestep=settings.sim_dt)
     program = rollout_jax._program(settings, p, False)
@@ -105,7 +106,7 @@ def test_the_pallas_qp_solver_is_one_triton_kernel_in_the_loop():
         if "Triton compilation handler" not in str(error):
             raise
         pytest.skip("this jaxlib compiles Triton modules while lowering, which needs a GPU")
-    assert text.count("__gpu$xla.gpu.triton") == 1
+    assert text.count("__gpu$xla.gpu.triton") == 2
 
 
 def test_the_qp_skip_holds_on_a_batch_sharded_over_four_devices(run_python):

@@ -1,5 +1,5 @@
 """Batched dense QP solver in pure JAX (`solve_qp`), its fixed-iteration batch-minor variant for
-inequalities and bounds (`solve_qp_fixed`), the same iterations in one Pallas GPU kernel
+inequalities and bounds (`solve_qp_fixed`), the same solver in two Pallas GPU kernels
 (`solve_qp_pallas`), its Clarabel reference (`solve_reference`), and `per_problem`, which makes
 a batch solver callable per problem under `jax.vmap`.
 

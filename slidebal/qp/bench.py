@@ -8,7 +8,7 @@ random ones (docs/benchmarks.md, "The controller's own QPs").
 
 JAX: one jit per (batch, dtype) of the solver chosen, solve_qp (interior point with early exit,
 "ipm"), solve_qp_fixed (fixed iterations, batch-minor, "fixed") or solve_qp_pallas (the same
-iterations in one Pallas kernel, CUDA GPUs only, "pallas"), timed after compilation with
+solver in two Pallas kernels, CUDA GPUs only, "pallas"), timed after compilation with
 block_until_ready, best of `repeats`. Clarabel: the same problems one at a time through
 solve_reference (NumPy, float64). Records are dicts; `main` prints a table and can write JSON
 lines:

@@ -1,5 +1,5 @@
 """`solve_qp_pallas`: solve_qp_fixed with all its iterations in one Pallas kernel (Triton, GPU),
-each thread its own members, the rows of C x <= d streamed.
+each thread its own members, the rows of C x <= d streamed; its scaling in a second kernel.
 
 Why. solve_qp_fixed's iteration is elementwise over the batch, yet XLA splits it into some 30
 kernels per iteration that pass the batch's intermediates through GPU memory (about 30 KB per
@@ -596,7 +596,8 @@ def solve_qp_pallas(P, q, G, h, lb, ub, *, iterations=15, tol=None, tol_inf=None
                     warps=None, interpret=False) -> Solution:
     """solve_qp_fixed (same arguments, options, semantics and Solution; the batch axis leads
     every argument: P (B, n, n), q (B, n), G (B, m, n) with m >= 1, h (B, m), lb and ub (B, n))
-    with its iterations in one Pallas Triton kernel (module docstring), for a CUDA GPU.
+    with its scaling, start and iterations in two Pallas Triton kernels (module docstring), for a
+    CUDA GPU.
 
     block: members per program, a power of 2; the batch is padded to a multiple of it.
     warps: a program's warps of 32 threads (Triton's num_warps), a power of 2; a thread holds
