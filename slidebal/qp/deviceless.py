@@ -213,9 +213,12 @@ def main(argv=None) -> int:
     fn, arrays = _solver_problem(args.solver, args.batch, args.n, args.m, args.dtype)
     compiled, seconds = compile_for_h100(fn, *arrays)
     print(f"{args.solver}, n {args.n}, m {args.m}, {args.dtype}, batch {args.batch}: compiled for an H100 in {seconds:.1f} s")
+    hlo = compiled.as_text()
+    outside = loops(hlo)[0]
+    print(f"outside its loops: {len(outside)} kernels, {sum(k.bytes for k in outside) / args.batch:.0f} bytes per problem")
     if args.solver == "pallas":
-        return 0  # one Triton kernel: the compile time is the finding
-    kernels = loop_kernels(compiled.as_text())
+        return 0  # its iterations run inside a Triton kernel, which XLA does not see into
+    kernels = loop_kernels(hlo)
     total = sum(k.bytes for k in kernels)
     print(f"one iteration: {len(kernels)} kernels, {total / args.batch:.0f} bytes per problem "
           f"({total / H100_BANDWIDTH * 1e3:.2f} ms at the H100's {H100_BANDWIDTH / 1e12:.2f} TB/s)")
