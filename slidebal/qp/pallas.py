@@ -283,13 +283,11 @@ def _start_kernel(treedef, *refs, n, m, ruiz_passes, scale_cost):
 def _cold_x(scaled: _Start, n, delta):
     """The cold start's x (_start_kernel) from the scaled problem's P, q, G and d."""
 
-    def present(r):
-        return jnp.isfinite(scaled.d[r])
-
     def body(row, r, c):
         H, rhs = c
-        p = present(r).astype(H[0][0].dtype)
-        return row.gram(H, p), row.spread(rhs, jnp.where(present(r), scaled.d[r], 0.0))
+        d = scaled.d[r]
+        present = jnp.isfinite(d)
+        return row.gram(H, present.astype(d.dtype)), row.spread(rhs, jnp.where(present, d, 0.0))
 
     _, H = _with_P(scaled.P, [jnp.zeros_like(scaled.q[0])] * n, delta)
     H, rhs = _over_rows(scaled.G, n, body, (H, [-scaled.q[i] for i in range(n)]))
