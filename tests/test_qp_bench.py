@@ -12,7 +12,7 @@ KEYS = {"part", "device", "batch", "dtype", "rate", "compile_s", "wall_s", "iter
 
 def test_main_prints_a_table_and_writes_json_lines(tmp_path, capsys):
     out = tmp_path / "qp.jsonl"
-    records = bench.main(["--batches", "3", "--dtypes", "float64", "--repeats", "1",
+    records = bench.measure(["--batches", "3", "--dtypes", "float64", "--repeats", "1",
                           "--reference-count", "2", "--json", str(out)])
     lines = [json.loads(line) for line in out.read_text().splitlines()]
     assert lines == records and len(records) == 2
@@ -33,7 +33,7 @@ def test_a_run_cut_short_keeps_the_records_it_measured(tmp_path, monkeypatch):
     monkeypatch.setattr(bench, "bench_clarabel", interrupted)
     out = tmp_path / "qp.jsonl"
     with pytest.raises(KeyboardInterrupt):
-        bench.main(["--batches", "2", "3", "--dtypes", "float64", "--repeats", "1", "--reference-count", "1",
+        bench.measure(["--batches", "2", "3", "--dtypes", "float64", "--repeats", "1", "--reference-count", "1",
                     "--json", str(out)])
     assert [json.loads(line)["batch"] for line in out.read_text().splitlines()] == [2, 3]
 
@@ -48,7 +48,7 @@ def test_episode_problems_are_the_controllers_own_qps_with_its_options(monkeypat
     assert len(recorded.q) == 10 * len(bench.EPISODE_CASES) and recorded.P.shape[1:] == (12, 12)
     batch = bench._problems("episode", 65, "float32", 0, recorded)
     assert batch.q.dtype == np.float32 and np.array_equal(batch.q[40], recorded.q[40 % 30].astype(np.float32))
-    records = bench.main(["--problems", "episode", "--batches", "7", "--dtypes", "float64", "--repeats", "1",
+    records = bench.measure(["--problems", "episode", "--batches", "7", "--dtypes", "float64", "--repeats", "1",
                           "--reference-count", "2"])
     assert [r["problems"] for r in records] == ["episode", "episode"]
     assert records[0]["options"] == episode.QP_OPTIONS and records[0]["converged_fraction"] == 1.0
@@ -57,7 +57,7 @@ def test_episode_problems_are_the_controllers_own_qps_with_its_options(monkeypat
 @pytest.mark.parametrize("flag", ["--block", "--warps"])
 def test_the_kernel_layout_flags_are_refused_for_other_solvers(flag, capsys):
     with pytest.raises(SystemExit) as exit_:
-        bench.main(["--solver", "fixed", flag, "4"])
+        bench.measure(["--solver", "fixed", flag, "4"])
     assert exit_.value.code == 2 and "apply to --solver pallas" in capsys.readouterr().err
 
 
@@ -69,7 +69,7 @@ def test_several_kernel_layouts_are_each_a_record_on_the_same_problems(monkeypat
     monkeypatch.setattr(bench, "_problems", lambda *a: drawn.append(a) or real_problems(*a))
     # the kernel runs on a GPU only: its iterations, by solve_qp_fixed, stand in for it here
     monkeypatch.setitem(bench.SOLVERS, "pallas", lambda qp, **options: fixed(qp, iterations=options["iterations"]))
-    records = bench.main(["--solver", "pallas", "--block", "32", "128", "--warps", "1", "4", "--iterations", "3",
+    records = bench.measure(["--solver", "pallas", "--block", "32", "128", "--warps", "1", "4", "--iterations", "3",
                           "--batches", "5", "--dtypes", "float64", "--repeats", "1", "--reference-count", "0"])
     layouts = [dict(block=b, warps=w, iterations=3) for b in (32, 128) for w in (1, 4)]
     assert [r["options"] for r in records] == layouts and len(drawn) == 1

@@ -2,11 +2,14 @@
 controller shape (n = 12, 29 rows of G, 24 bounds). One batch per dtype and mode, so that each
 program compiles once."""
 
+import json
+
 import jax
 import numpy as np
 import pytest
 
-from slidebal.qp import QP, Status, bench, fixed, solve_qp, solve_qp_fixed, solve_reference
+from slidebal import cli
+from slidebal.qp import QP, Status, fixed, solve_qp, solve_qp_fixed, solve_reference
 from slidebal.qp.checks import kkt_errors, objective
 from slidebal.qp.random_qp import controller_qps
 
@@ -150,9 +153,11 @@ def test_warm_start_from_a_nearby_solution_saves_iterations(x64, problems, solve
         assert abs(f_cold - f_warm) <= 1e-7 * max(1.0, abs(f_cold))
 
 
-def test_the_benchmark_runs_the_fixed_solver():
-    records = bench.main(["--solver", "fixed", "--iterations", "15", "--batches", "2", "--dtypes", "float32",
-                          "--repeats", "1", "--reference-count", "0"])
+def test_slidebal_bench_qp_runs_the_fixed_solver_and_exits_0(tmp_path):
+    out = tmp_path / "qp.jsonl"
+    assert cli.main(["bench", "qp", "--solver", "fixed", "--iterations", "15", "--batches", "2", "--dtypes",
+                     "float32", "--repeats", "1", "--reference-count", "0", "--json", str(out)]) == 0
+    records = [json.loads(line) for line in out.read_text().splitlines()]
     assert len(records) == 1 and records[0]["solver"] == "jax-fixed" and records[0]["options"] == {"iterations": 15}
     assert records[0]["converged_fraction"] == 1.0
 

@@ -224,6 +224,6 @@ def test_the_compiled_kernel_agrees_with_solve_qp_fixed_on_the_gpu(dtype, option
 @ON_GPU
 def test_the_benchmark_runs_the_pallas_solver():
     with jax.default_device(jax.devices("gpu")[0]):
-        records = bench.main(["--solver", "pallas", "--iterations", "15", "--batches", "1000", "--dtypes", "float32",
+        records = bench.measure(["--solver", "pallas", "--iterations", "15", "--batches", "1000", "--dtypes", "float32",
                               "--repeats", "1", "--reference-count", "0"])
     assert records[0]["solver"] == "jax-pallas" and records[0]["converged_fraction"] > 0.99

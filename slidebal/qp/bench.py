@@ -10,8 +10,8 @@ JAX: one jit per (batch, dtype) of the solver chosen, solve_qp (interior point w
 "ipm"), solve_qp_fixed (fixed iterations, batch-minor, "fixed") or solve_qp_pallas (the same
 solver in two Pallas kernels, CUDA GPUs only, "pallas"), timed after compilation with
 block_until_ready, best of `repeats`. Clarabel: the same problems one at a time through
-solve_reference (NumPy, float64). Records are dicts; `main` prints a table and can write JSON
-lines:
+solve_reference (NumPy, float64). Records are dicts; `measure` prints a table, can write JSON
+lines and returns them; `main` (the command, `slidebal bench qp`) returns its exit status:
 
     python -m slidebal.qp.bench --batches 1 256 --dtypes float64 --json out.jsonl
     python -m slidebal.qp.bench --solver fixed --iterations 15 --batches 65536 --dtypes float32
@@ -149,7 +149,7 @@ def format_table(records) -> str:
     return "\n".join("  ".join(c.rjust(w) for c, w in zip(row, widths)) for row in rows)
 
 
-def main(argv=None) -> list[dict]:
+def measure(argv=None) -> list[dict]:
     parser = argparse.ArgumentParser(prog="python -m slidebal.qp.bench", description=__doc__.splitlines()[0])
     parser.add_argument("--batches", type=int, nargs="+", default=[1, 16, 256, 4096, 65536])
     parser.add_argument("--dtypes", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
@@ -190,5 +190,10 @@ def main(argv=None) -> list[dict]:
     return records
 
 
+def main(argv=None) -> int:
+    measure(argv)
+    return 0
+
+
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
