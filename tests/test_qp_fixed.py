@@ -87,10 +87,12 @@ def test_batched_equals_one_at_a_time(x64, problems, solved64):
     np.testing.assert_allclose(single.z[0], solved64.z[1], rtol=1e-9, atol=1e-9)
 
 
-def test_a_large_batch_in_two_phases_equals_small_batches_in_one(x64):
-    """B = 512: the whole batch until at most B / COMPACT members move, then those alone; the same
-    QPs (infeasible ones among them, which run the whole budget) in batches of 32, too small for a
-    second phase, give the same results."""
+def test_a_large_batch_in_two_phases_equals_small_batches_in_one(x64, monkeypatch):
+    """B = 512 (with the second phase's least size lowered to 16, so that a small batch has one): the
+    whole batch until at most B / COMPACT members move, then those alone; the same QPs (infeasible
+    ones among them, which run the whole budget) in batches of 32, too small for a second phase,
+    give the same results."""
+    monkeypatch.setattr(fixed, "COMPACT_LEAST", 16)
     qp = controller_qps(np.random.default_rng(5), 512)
     qp = type(qp)(*[None if a is None else np.concatenate([a[:-24], b[-24:]]) for a, b in zip(qp, _infeasible(qp))])
     assert 512 // fixed.COMPACT >= fixed.COMPACT_LEAST > 32 // fixed.COMPACT
