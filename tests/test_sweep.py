@@ -194,4 +194,4 @@ def test_the_cpu_backend_keeps_its_calls_small_and_jax_takes_the_configs_batch(t
 
     monkeypatch.setattr(rollout_cpu, "worker_count", lambda: 3)
     planned = sweep.plan(BASIN, {"out": str(tmp_path / "out"), "backend": backend})
-    assert planned.batch_size == (12 if backend == "cpu" else 1681)
+    assert planned.batch_size == (12 if backend == "cpu" else 3362)
