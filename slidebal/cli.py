@@ -193,11 +193,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"slidebal: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("slidebal: interrupted; run the same command again to resume", file=sys.stderr)
+        resume = "; run the same command again to resume" if args.command == "sweep" else ""
+        print(f"slidebal {args.command}: interrupted{resume}", file=sys.stderr)
         return 1
     except Exception:
         traceback.print_exc()
-        print("slidebal: the run failed (above); stored batches are kept, rerun to resume", file=sys.stderr)
+        resume = "; stored batches are kept, rerun to resume" if args.command == "sweep" else ""
+        print(f"slidebal {args.command}: the run failed (above){resume}", file=sys.stderr)
         return 1
 
 

@@ -106,6 +106,14 @@ def test_a_failing_run_exits_1(fake_sweep, tmp_path, capsys, monkeypatch):
     assert "rerun to resume" in capsys.readouterr().err
 
 
+def test_a_failing_benchmark_exits_1_without_a_word_of_resuming(monkeypatch, capsys):
+    qp = fake_module(monkeypatch, "slidebal.qp.bench")
+    qp.main = lambda args: 1 / 0
+    assert main(["bench", "qp", "--batches", "2"]) == 1
+    err = capsys.readouterr().err
+    assert "ZeroDivisionError" in err and "slidebal bench: the run failed" in err and "resume" not in err
+
+
 def test_bench_sweep_records_json_lines(fake_sweep, tmp_path, capsys):
     record = tmp_path / "bench.jsonl"
     assert main(["bench", "sweep", str(fake_sweep), "--repeat", "2", "--json", str(record)]) == 0
