@@ -155,7 +155,8 @@ def _parser() -> argparse.ArgumentParser:
     cases = ", ".join(_paper_cases()) or "see sweeps/paper.toml"
     run = commands.add_parser("run", help="simulate single cases", description="Simulate single cases and write their traces.")
     where = run.add_mutually_exclusive_group(required=True)
-    where.add_argument("--case", metavar="NAME", help=f"a case of sweeps/paper.toml ({cases})")
+    where.add_argument("--case", nargs="+", metavar="NAME",
+                       help=f"cases of sweeps/paper.toml ({cases}), or all: the paper's Figs. 2-5, a folder a case")
     where.add_argument("--dx", type=float, metavar="M", help="initial COM displacement forward [m] (with --dy)")
     run.add_argument("--dy", type=float, metavar="M", help="initial COM displacement left [m] (with --dx)")
     run.add_argument("--controller", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS), help="controllers to run (default both)")

@@ -1,11 +1,16 @@
-"""`slidebal run`: one episode per controller of a single case, with its traces and the paper's panels.
+"""`slidebal run`: one episode per controller of each case asked for, with its traces and the
+paper's panels.
 
     slidebal run --case lateral                    # a [[case]] of sweeps/paper.toml
+    slidebal run --case all --backend cpu          # all three: the paper's Figs. 2-5
     slidebal run --dx 0.2 --dy 0.06 --controller sliding --set com_kp=60
 
-Writes into the out folder: trace_<controller>.csv, summary.csv (one row per controller),
-the figures of `slidebal.figures` as PNG, and README.md (what ran, and notes such as a skipped
-film strip). A fall is a result: the exit code is 0 once the episodes completed.
+Writes, for each case: trace_<controller>.csv, summary.csv (one row per controller), the
+figures of `slidebal.figures` as PNG, and README.md (what ran, and notes such as a skipped film
+strip); into the out folder for one case, into a subfolder named after it for several, with a
+README.md there that says which file is which of the paper's figures. Every episode of the run
+is simulated in one call (one batch, one compiled program, on the jax backend). A fall is a
+result: the exit code is 0 once the episodes completed.
 """
 
 from __future__ import annotations
@@ -58,12 +63,13 @@ class Case:
                                                 "controller": cell.CONTROLLERS.index(controller)}
 
 
-def paper_case(name: str) -> tuple[float, float]:
-    """(dx, dy) [m] of a [[case]] of sweeps/paper.toml."""
-    cases = {c["name"]: (float(c["dx"]), float(c["dy"])) for c in tomllib.loads(PAPER.read_text()).get("case", [])}
-    if name not in cases:
-        raise InputError(f"--case {name}: no such case in {PAPER}; use one of {', '.join(cases)}")
-    return cases[name]
+def paper_cases() -> dict[str, tuple[float, float]]:
+    """name -> (dx, dy) [m] of the [[case]] tables of sweeps/paper.toml, in its order."""
+    return {c["name"]: (float(c["dx"]), float(c["dy"])) for c in tomllib.loads(PAPER.read_text()).get("case", [])}
+
+
+# the paper's figures of one case's files (Fig. 5: the combined case's forward COM of both controllers)
+PAPER_FIGURES = {"lateral": ("Fig. 2", "roll"), "forward": ("Fig. 3", "pitch"), "combined": ("Fig. 4", None)}
 
 
 PARAMETERS = {p.name: p for p in cell.PARAMETERS}
@@ -96,22 +102,33 @@ def parse_overrides(assignments: list[str] | None) -> dict:
     return overrides
 
 
-def plan(args: argparse.Namespace) -> tuple[Case, pathlib.Path]:
+def _places(case_names: list[str] | None, dx, dy) -> list[tuple[str, float, float]]:
+    """(label, dx, dy) of each case asked for: --case names (all: every paper case), or --dx/--dy."""
+    if case_names is None:
+        return [(f"dx{dx:g}_dy{dy:g}", dx, dy)]
+    known = paper_cases()
+    names = list(known) if "all" in case_names else list(dict.fromkeys(case_names))
+    for name in names:
+        if name not in known:
+            raise InputError(f"--case {name}: no such case in {PAPER}; use one of {', '.join(known)}, or all")
+    return [(name, *known[name]) for name in names]
+
+
+def plan(args: argparse.Namespace) -> tuple[list[Case], pathlib.Path]:
     """Check every input and the out folder; writes nothing."""
-    if args.case is not None:
-        label, (dx, dy) = args.case, paper_case(args.case)
-    else:
-        label, dx, dy = f"dx{args.dx:g}_dy{args.dy:g}", args.dx, args.dy
-    dx, dy = checked("dx", dx, f"--dx {dx}"), checked("dy", dy, f"--dy {dy}")
+    places = _places(args.case, args.dx, args.dy)
     duration = DEFAULT_DURATION if args.duration is None else args.duration
     if not duration > 0:
         raise InputError(f"--duration {duration}: must be positive [s]")
     controllers = tuple(dict.fromkeys(args.controller))  # in order, once each
-    case = Case(label, dx, dy, controllers, parse_overrides(args.set), resolve_backend(args.backend),
-                Settings(duration=duration, trace_every=TRACE_EVERY))
-    out = pathlib.Path(args.out if args.out is not None else f"results/run-{label}")
+    overrides, backend = parse_overrides(args.set), resolve_backend(args.backend)
+    settings = Settings(duration=duration, trace_every=TRACE_EVERY)
+    cases = [Case(label, checked("dx", dx, f"--dx {dx}"), checked("dy", dy, f"--dy {dy}"), controllers, overrides,
+                  backend, settings) for label, dx, dy in places]
+    name = "paper" if args.case is not None and "all" in args.case else "_".join(c.label for c in cases)
+    out = pathlib.Path(args.out if args.out is not None else f"results/run-{name}")
     check_writable(out)
-    return case, out
+    return cases, out
 
 
 def _episode_cpu(job):
@@ -121,25 +138,33 @@ def _episode_cpu(job):
     return episode_cpu(cell_, settings, keep_trace=True)
 
 
-def simulate(case: Case) -> list[tuple[dict, dict]]:
-    """(metrics, trace fields as NumPy arrays) per controller, in case.controllers order."""
-    cells = [case.cell(c) for c in case.controllers]
-    if case.backend == "cpu":
-        jobs = [(c, case.settings) for c in cells]
+def simulate(cases: list[Case]) -> list[list[tuple[dict, dict]]]:
+    """For each case, (metrics, trace fields as NumPy arrays) per controller in case.controllers
+    order; every episode in one call (the cases share their backend and settings)."""
+    cells = [case.cell(c) for case in cases for c in case.controllers]
+    backend, settings = cases[0].backend, cases[0].settings
+    if backend == "cpu":
+        from slidebal.sim.rollout_cpu import worker_count
+
+        jobs = [(c, settings) for c in cells]
         if len(jobs) == 1:
             results = [_episode_cpu(jobs[0])]
         else:
-            with concurrent.futures.ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+            workers = min(len(jobs), worker_count())
+            with concurrent.futures.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
                 results = list(pool.map(_episode_cpu, jobs))
-        return [(metrics, trace._asdict()) for metrics, trace in results]
-    import jax
+        episodes = [(metrics, trace._asdict()) for metrics, trace in results]
+    else:
+        import jax
 
-    from slidebal.sim.rollout_jax import rollout
+        from slidebal.sim.rollout_jax import rollout
 
-    batch = {k: np.array([c[k] for c in cells], np.int32 if k in cell.CHOICES else np.float32) for k in cells[0]}
-    metrics, trace = jax.device_get(rollout(batch, case.settings, keep_trace=True))
-    return [({k: np.asarray(metrics[k])[i].item() for k in METRICS},
-             {f: np.asarray(v)[i] for f, v in trace._asdict().items()}) for i in range(len(cells))]
+        batch = {k: np.array([c[k] for c in cells], np.int32 if k in cell.CHOICES else np.float32) for k in cells[0]}
+        metrics, trace = jax.device_get(rollout(batch, settings, keep_trace=True))
+        episodes = [({k: np.asarray(metrics[k])[i].item() for k in METRICS},
+                     {f: np.asarray(v)[i] for f, v in trace._asdict().items()}) for i in range(len(cells))]
+    per_case = len(cases[0].controllers)
+    return [episodes[i:i + per_case] for i in range(0, len(episodes), per_case)]
 
 
 def trace_table(trace: dict) -> pd.DataFrame:
@@ -198,11 +223,27 @@ def _readme(case: Case, command_line, paths, notes) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main(args: argparse.Namespace) -> int:
-    case, out = plan(args)
-    print(f"slidebal run {case.label}: {', '.join(case.controllers)} on {case.backend}, "
-          f"{case.settings.duration} s episodes", flush=True)
-    results = simulate(case)
+def _paper_index(cases: list[Case], command_line) -> str:
+    """The README.md of a run of several cases: which file shows which of the paper's figures."""
+    lines = ["# slidebal run: " + ", ".join(c.label for c in cases), "",
+             f"Command: `{' '.join(command_line or ['slidebal', 'run'])}`", "",
+             "One folder per case, each with its own README.md, summary.csv and traces."]
+    figures_of = []
+    for case in cases:
+        if case.label in PAPER_FIGURES and "sliding" in case.controllers:
+            figure, angle = PAPER_FIGURES[case.label]
+            panels = [f"A {case.label}/sliding_film.png", f"B{'-C' if angle is None else ''} {case.label}/sliding_com_fri.png"]
+            panels += [] if angle is None else [f"C {case.label}/sliding_com_acceleration.png",
+                                                f"D ({angle}) {case.label}/sliding_body_angles.png"]
+            figures_of.append(f"- {figure}: " + "; ".join(panels))
+        if case.label == "combined" and len(case.controllers) > 1:
+            figures_of.append("- Fig. 5: combined/forward_com.png")
+    lines += ["", "The paper's figures (the film strips where an OpenGL backend rendered them):", *figures_of] if figures_of else []
+    return "\n".join(lines) + "\n"
+
+
+def write(case: Case, results: list[tuple[dict, dict]], out: pathlib.Path, command_line) -> None:
+    """One case's files into `out` (module docstring), and its summary printed."""
     out.mkdir(parents=True, exist_ok=True)
     tables, qpos, rows = {}, {}, []
     for controller, (metrics, trace) in zip(case.controllers, results):
@@ -214,12 +255,24 @@ def main(args: argparse.Namespace) -> int:
     summary = pd.DataFrame(rows)
     summary.to_csv(out / "summary.csv", index=False)
     paths, notes = draw(case, tables, qpos, out, {r["controller"]: float(r["fall_time"]) for r in rows})
-    (out / "README.md").write_text(_readme(case, getattr(args, "command_line", None), paths, notes))
+    (out / "README.md").write_text(_readme(case, command_line, paths, notes))
     for note in notes:
         print(f"note: {note}")
     columns = ["controller", "success", "fell", "fall_time", "fall_cause", "settle_time", "slack_time",
                "min_fri_margin", "min_model_fz", "final_com_error"]
     shown = summary[columns].assign(fall_cause=summary["fall_cause"].map(fall_cause_names))
+    print(f"{case.label}:")
     print(shown.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+
+
+def main(args: argparse.Namespace) -> int:
+    cases, out = plan(args)
+    first = cases[0]
+    print(f"slidebal run {', '.join(c.label for c in cases)}: {', '.join(first.controllers)} on {first.backend}, "
+          f"{first.settings.duration} s episodes", flush=True)
+    for case, results in zip(cases, simulate(cases)):
+        write(case, results, out if len(cases) == 1 else out / case.label, getattr(args, "command_line", None))
+    if len(cases) > 1:
+        (out / "README.md").write_text(_paper_index(cases, getattr(args, "command_line", None)))
     print(f"wrote {out}")
     return 0

@@ -143,7 +143,7 @@ def test_run_and_validate_parse_and_delegate(monkeypatch):
     runcase, validate = fake_module(monkeypatch, "slidebal.runcase"), fake_module(monkeypatch, "slidebal.validate")
     assert main(["run", "--case", "lateral", "--controller", "static", "--duration", "1.5", "--set", "a=1"]) == 0
     args = runcase.calls[0]
-    assert (args.case, args.dx, args.controller, args.duration, args.set) == ("lateral", None, ["static"], 1.5, ["a=1"])
+    assert (args.case, args.dx, args.controller, args.duration, args.set) == (["lateral"], None, ["static"], 1.5, ["a=1"])
     assert main(["run", "--dx", "0.1", "--dy", "0.02", "--backend", "cpu", "--out", "o"]) == 0
     args = runcase.calls[1]
     assert (args.dx, args.dy, args.controller, args.backend, args.out) == (0.1, 0.02, ["sliding", "static"], "cpu", "o")

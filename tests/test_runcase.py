@@ -39,6 +39,28 @@ def test_run_writes_summary_traces_and_figures(run_folder):
     assert all(f"{c}_film.png" in readme for c in CONTROLLERS) or "film strip not rendered" in readme
 
 
+def test_all_paper_cases_run_in_one_command_a_folder_each(tmp_path, capsys):
+    out = tmp_path / "paper"
+    assert cli.main(["run", "--case", "all", "--backend", "cpu", "--duration", "0.05", "--out", str(out)]) == 0
+    for case in runcase.paper_cases():
+        summary = pd.read_csv(out / case / "summary.csv")
+        assert list(summary.controller) == list(CONTROLLERS)
+        assert set(zip(summary.dx, summary.dy)) == {runcase.paper_cases()[case]}
+        assert (out / case / "sliding_com_acceleration.png").stat().st_size > 0
+    index = (out / "README.md").read_text()
+    for figure in ("Fig. 2: A lateral/sliding_film.png", "Fig. 3:", "D (pitch) forward/sliding_body_angles.png",
+                   "Fig. 4:", "B-C combined/sliding_com_fri.png", "Fig. 5: combined/forward_com.png"):
+        assert figure in index
+    assert (out / "combined" / "forward_com.png").stat().st_size > 0
+    assert not (out / "summary.csv").exists()
+
+
+def test_a_list_of_cases_with_an_unknown_one_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "never"
+    assert cli.main(["run", "--case", "lateral", "sideways", "--backend", "cpu", "--out", str(out)]) == 2
+    assert "sideways" in capsys.readouterr().err and not out.exists()
+
+
 def test_panels_stop_shortly_after_a_fall():
     table = pd.DataFrame({"t": np.arange(1, 751) * 0.004})
     assert runcase.until_fall(table, 0.062).t.max() == pytest.approx(0.26)
