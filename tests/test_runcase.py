@@ -39,7 +39,7 @@ def test_run_writes_summary_traces_and_figures(run_folder):
     assert all(f"{c}_film.png" in readme for c in CONTROLLERS) or "film strip not rendered" in readme
 
 
-def test_all_paper_cases_run_in_one_command_a_folder_each(tmp_path, capsys):
+def test_all_paper_cases_run_in_one_command_a_folder_each(tmp_path):
     out = tmp_path / "paper"
     assert cli.main(["run", "--case", "all", "--backend", "cpu", "--duration", "0.05", "--out", str(out)]) == 0
     for case in runcase.paper_cases():
