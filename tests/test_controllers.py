@@ -239,10 +239,11 @@ def test_per_axis_gains_land_on_their_rows_and_follow_their_group_unless_set():
     """com_kp_y / com_kd_y are the COM y row's gains, slack_weight_roll, _pitch, _yaw the body rows'
     weights and body_kp_roll, _pitch, _yaw their stiffnesses; a cell that does not set them takes
     com_kp, com_kd, slack_weight_body and body_kp where those are set, else its own default."""
+    default = {p.name: p.default for p in cell.PARAMETERS}
     plain = cell.scalars()
-    assert (plain["com_kp"], plain["com_kp_y"]) == (20.0, 60.0)
-    assert [plain[f"slack_weight_{axis}"] for axis in ("roll", "pitch", "yaw")] == [40.0, 1000.0, 10.0]
-    assert [plain[f"body_kp_{axis}"] for axis in ("roll", "pitch", "yaw")] == [25.0, 30.0, 30.0]
+    own = ["com_kp", "com_kp_y", "com_kd", "com_kd_y"] + [f"{group}_{axis}" for group in ("slack_weight", "body_kp")
+                                                          for axis in ("roll", "pitch", "yaw")]
+    assert [plain[k] for k in own] == [default[k] for k in own]
     led = cell.scalars(dict(com_kp=20.0, com_kd=9.0, slack_weight_body=100.0, body_kp=50.0))
     assert (led["com_kp_y"], led["com_kd_y"]) == (20.0, 9.0)
     assert [led[f"slack_weight_{axis}"] for axis in ("roll", "pitch", "yaw")] == [100.0] * 3
@@ -254,9 +255,11 @@ def test_per_axis_gains_land_on_their_rows_and_follow_their_group_unless_set():
         g = cell.sliding_gains(c, BipedParams(), np.float64, np.ones(12))
     kp, kd, w = (np.asarray(a) for a in (g.kp, g.kd, g.weights.slack))
     np.testing.assert_allclose(kp[:, :2], [[20.0, 20.0], [20.0, 60.0]])
-    np.testing.assert_allclose(kd[:, :2], [[9.0, 9.0], [13.0, 13.0]])  # the second cell left com_kd at 13
+    # the second cell set neither COM damping: each axis takes its own default
+    np.testing.assert_allclose(kd[:, :2], [[9.0, 9.0], [default["com_kd"], default["com_kd_y"]]], rtol=1e-6)
     np.testing.assert_allclose(w[:, 3:6], [[100.0] * 3, [3.0, 100.0, 100.0]])
-    np.testing.assert_allclose(kp[:, 3:6], [[50.0] * 3, [25.0, 16.0, 30.0]])  # roll, yaw: their defaults
+    np.testing.assert_allclose(kp[:, 3:6], [[50.0] * 3, [default["body_kp_roll"], 16.0, default["body_kp_yaw"]]],
+                               rtol=1e-6)  # roll, yaw: their defaults
     np.testing.assert_allclose(kd[:, 3:6], 2.0 * np.sqrt(kp[:, 3:6]))  # critically damped per axis
 
 

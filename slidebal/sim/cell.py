@@ -76,7 +76,7 @@ GRIP_RADIUS = 0.03  # [m] torsional friction arm of the sole (its corners are 5-
 
 
 def defaults(batch: int) -> dict[str, np.ndarray]:
-    return {p.name: np.full(batch, p.default, np.float32 if not p.choices else np.int32) for p in PARAMETERS}
+    return {p.name: np.full(batch, p.default, np.float64 if not p.choices else np.int32) for p in PARAMETERS}
 
 
 def scalars(overrides: Mapping = {}) -> dict:
