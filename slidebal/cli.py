@@ -156,13 +156,15 @@ def _parser() -> argparse.ArgumentParser:
     run = commands.add_parser("run", help="simulate single cases", description="Simulate single cases and write their traces.")
     where = run.add_mutually_exclusive_group(required=True)
     where.add_argument("--case", nargs="+", metavar="NAME",
-                       help=f"cases of sweeps/paper.toml ({cases}), or all: the paper's Figs. 2-5, a folder a case")
+                       help=f"cases of sweeps/paper.toml ({cases}) or of --config, or all: the paper's Figs. 2-5, a folder a case")
     where.add_argument("--dx", type=float, metavar="M", help="initial COM displacement forward [m] (with --dy)")
     run.add_argument("--dy", type=float, metavar="M", help="initial COM displacement left [m] (with --dx)")
     run.add_argument("--controller", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS), help="controllers to run (default both)")
     run.add_argument("--backend", choices=BACKENDS, default="auto", help="simulator backend (default auto)")
     run.add_argument("--duration", type=float, metavar="S", help="episode length [s]")
     run.add_argument("--out", help="output folder")
+    run.add_argument("--config", metavar="FILE", help="a sweep config whose cases (for --case), one-value [grid] "
+                     "parameters and [settings] to run with (default: sweeps/paper.toml's cases, the defaults)")
     add_set(run, help="set a cell parameter (VALUE is a TOML literal), e.g. --set com_kp=20 --set com_setpoint=world")
     run.set_defaults(handler=lambda args: _delegate("slidebal.runcase", args))
 

@@ -4,6 +4,11 @@ paper's panels.
     slidebal run --case lateral                    # a [[case]] of sweeps/paper.toml
     slidebal run --case all --backend cpu          # all three: the paper's Figs. 2-5
     slidebal run --dx 0.2 --dy 0.06 --controller sliding --set com_kp=60
+    slidebal run --case all --config sweeps/paper_fast_slack.toml   # its cases, with its fixed parameters
+
+--config takes the cases, the fixed parameters (one-value [grid] axes, and what a case sets
+besides dx and dy) and the [settings] of a sweep config; --set, --duration and --controller
+win over it.
 
 Writes, for each case: trace_<controller>.csv, summary.csv (one row per controller), the
 figures of `slidebal.figures` as PNG, and README.md (what ran, and notes such as a skipped film
@@ -26,7 +31,7 @@ import numpy as np
 import pandas as pd
 
 import slidebal
-from slidebal import figures
+from slidebal import config, figures
 from slidebal.config import parse_assignment
 from slidebal.errors import InputError
 from slidebal.outputs import NAMES
@@ -38,7 +43,6 @@ from slidebal.simulator import Settings
 from slidebal.store import check_writable
 
 PAPER = pathlib.Path(slidebal.__file__).parents[1] / "sweeps" / "paper.toml"
-DEFAULT_DURATION = 3.0  # [s]
 TRACE_EVERY = 2  # plant steps between trace samples (4 ms at the default 2 ms step)
 FALL_TAIL = 0.2  # [s] the panels show this much of an episode after its fall
 FIXED = ("dx", "dy", "controller")  # set by --case/--dx/--dy and --controller, not by --set
@@ -53,7 +57,7 @@ class Case:
     dx: float  # [m]
     dy: float  # [m]
     controllers: tuple[str, ...]
-    overrides: dict  # parameter name -> value, from --set
+    overrides: dict  # parameter name -> value, from --config and --set
     backend: str  # "jax" | "cpu"
     settings: Settings
 
@@ -66,6 +70,26 @@ class Case:
 def paper_cases() -> dict[str, tuple[float, float]]:
     """name -> (dx, dy) [m] of the [[case]] tables of sweeps/paper.toml, in its order."""
     return {c["name"]: (float(c["dx"]), float(c["dy"])) for c in tomllib.loads(PAPER.read_text()).get("case", [])}
+
+
+def sweep_config(path: str) -> config.SweepConfig:
+    """The sweep config at `path`, checked as `slidebal sweep` checks it, and holding only what one
+    episode a controller can run: one value a [grid] axis, no [sample]; else InputError."""
+    cfg = config.load(path)
+    config.check(cfg, cell.PARAMETERS, "biped")
+    if cfg.sample is not None:
+        raise cfg.fail("sample", "draws settings, which `slidebal run` does not; run it with `slidebal sweep`")
+    for name, values in cfg.axes().items():
+        if len(values) > 1 and name != "controller":
+            raise cfg.fail(f"grid.{name}", f"has {len(values)} values and `slidebal run` takes one a parameter; "
+                           f"run a grid with `slidebal sweep`, or give grid.{name} one value")
+    return cfg
+
+
+def fixed_parameters(cfg: config.SweepConfig) -> dict:
+    """Parameter name -> value of the config's one-value [grid] axes, but dx, dy and controller."""
+    return {name: checked(name, values[0], f"{cfg.source}: grid.{name}")
+            for name, values in cfg.axes().items() if name not in FIXED}
 
 
 # the paper's figures of one case's files (Fig. 5: the combined case's forward COM of both controllers)
@@ -102,29 +126,36 @@ def parse_overrides(assignments: list[str] | None) -> dict:
     return overrides
 
 
-def _places(case_names: list[str] | None, dx, dy) -> list[tuple[str, float, float]]:
-    """(label, dx, dy) of each case asked for: --case names (all: every paper case), or --dx/--dy."""
+def _places(case_names: list[str] | None, dx, dy, cfg: config.SweepConfig) -> list[tuple[str, float, float, dict]]:
+    """(label, dx, dy, the case's other parameters) of each case asked for: --case names of the
+    config's cases (all: every one), or --dx/--dy."""
     if case_names is None:
-        return [(f"dx{dx:g}_dy{dy:g}", dx, dy)]
-    known = paper_cases()
+        return [(f"dx{dx:g}_dy{dy:g}", dx, dy, {})]
+    known = {c.name: c.values() for c in cfg.case}
     names = list(known) if "all" in case_names else list(dict.fromkeys(case_names))
     for name in names:
         if name not in known:
-            raise InputError(f"--case {name}: no such case in {PAPER}; use one of {', '.join(known)}, or all")
-    return [(name, *known[name]) for name in names]
+            raise InputError(f"--case {name}: no such case in {cfg.source}; use one of {', '.join(known) or '(none)'}, or all")
+    places = []
+    for name in names:
+        values = {k: v for k, v in known[name].items() if k != "controller"}  # the controllers are --controller's
+        dx_, dy_ = float(values.pop("dx", 0.0)), float(values.pop("dy", 0.0))
+        places.append((name, dx_, dy_, {k: checked(k, v, f"{cfg.source}: case {name!r}: {k}") for k, v in values.items()}))
+    return places
 
 
 def plan(args: argparse.Namespace) -> tuple[list[Case], pathlib.Path]:
     """Check every input and the out folder; writes nothing."""
-    places = _places(args.case, args.dx, args.dy)
-    duration = DEFAULT_DURATION if args.duration is None else args.duration
+    cfg = sweep_config(getattr(args, "config", None) or PAPER)
+    places = _places(args.case, args.dx, args.dy, cfg)
+    duration = cfg.simulator_settings().duration if args.duration is None else args.duration
     if not duration > 0:
         raise InputError(f"--duration {duration}: must be positive [s]")
     controllers = tuple(dict.fromkeys(args.controller))  # in order, once each
     overrides, backend = parse_overrides(args.set), resolve_backend(args.backend)
-    settings = Settings(duration=duration, trace_every=TRACE_EVERY)
-    cases = [Case(label, checked("dx", dx, f"--dx {dx}"), checked("dy", dy, f"--dy {dy}"), controllers, overrides,
-                  backend, settings) for label, dx, dy in places]
+    settings = dataclasses.replace(cfg.simulator_settings(), duration=duration, trace_every=TRACE_EVERY)
+    cases = [Case(label, checked("dx", dx, f"--dx {dx}"), checked("dy", dy, f"--dy {dy}"), controllers,
+                  fixed_parameters(cfg) | own | overrides, backend, settings) for label, dx, dy, own in places]
     name = "paper" if args.case is not None and "all" in args.case else "_".join(c.label for c in cases)
     out = pathlib.Path(args.out if args.out is not None else f"results/run-{name}")
     check_writable(out)
@@ -216,7 +247,7 @@ def _readme(case: Case, command_line, paths, notes) -> str:
              f"- dx = {case.dx} m, dy = {case.dy} m; controllers: {', '.join(case.controllers)}",
              f"- backend: {case.backend}; duration {case.settings.duration} s, plant step {case.settings.sim_dt} s, "
              f"a trace sample every {case.settings.trace_every} steps",
-             f"- overrides (--set): {case.overrides or 'none'}", "",
+             f"- overrides (--config, --set): {case.overrides or 'none'}", "",
              "Files: summary.csv (one row per controller), " + ", ".join(f"trace_{c}.csv" for c in case.controllers)
              + ", " + ", ".join(p.name for p in paths)]
     lines += ["", "Notes:", *(f"- {n}" for n in notes)] if notes else []

@@ -110,3 +110,62 @@ def test_pendulum_range_edge_is_the_inverted_pendulum_on_that_edge(axis, edge):
     bound = (low, high)[1 - edge % 2]  # the upper edge (x_max, y_max) gives the lowest acceleration
     np.testing.assert_allclose(bound, w**2 * (com0 - p) * np.cosh(w * t), rtol=1e-12)
     assert np.all(low < high)
+
+
+def _config(tmp_path, text):
+    path = tmp_path / "cfg.toml"
+    path.write_text(text)
+    return str(path)
+
+
+def test_a_config_gives_the_cases_and_fixed_parameters_and_set_wins(tmp_path, capsys):
+    """--config: its [[case]]s are what --case names, its one-value [grid] axes and a case's own
+    parameters are fixed in every episode, its [settings] apply; --set and --duration win."""
+    path = _config(tmp_path, """
+[settings]
+duration = 0.05
+sim_dt = 0.001
+[grid]
+controller = ["sliding", "static"]
+com_kp = 12.5
+slack_weight_com = [2e5]
+[[case]]
+name = "near"
+dx = 0.01
+dy = 0.02
+mass_error = 1.1
+[[case]]
+name = "far"
+dx = 0.05
+dy = 0.0
+""")
+    out = tmp_path / "out"
+    assert cli.main(["run", "--case", "all", "--config", path, "--backend", "cpu", "--controller", "sliding",
+                     "--set", "com_kp=14", "--out", str(out)]) == 0
+    for name, (dx, dy) in {"near": (0.01, 0.02), "far": (0.05, 0.0)}.items():
+        summary = pd.read_csv(out / name / "summary.csv")
+        assert list(summary.controller) == ["sliding"] and (summary.dx.iloc[0], summary.dy.iloc[0]) == (dx, dy)
+        assert summary.duration.iloc[0] == pytest.approx(0.05)
+        readme = (out / name / "README.md").read_text()
+        assert "plant step 0.001 s" in readme and "'com_kp': 14.0" in readme and "'slack_weight_com': 200000.0" in readme
+        assert ("'mass_error': 1.1" in readme) == (name == "near")
+        assert len(pd.read_csv(out / name / "trace_sliding.csv")) == 25  # 50 steps of 1 ms, a sample every 2
+
+
+@pytest.mark.parametrize("text, key", [
+    ("[grid]\ncom_kp = [10.0, 20.0]\n[[case]]\nname = 'a'\ndx = 0.0\n", "grid.com_kp"),
+    ("[sample]\ncount = 2\ncom_kp = {low = 10.0, high = 20.0}\n[[case]]\nname = 'a'\ndx = 0.0\n", "sample"),
+    ("[grid]\ncom_kp = -1.0\n[[case]]\nname = 'a'\ndx = 0.0\n", "grid.com_kp"),
+])
+def test_a_config_run_cannot_take_is_refused_with_its_key(tmp_path, capsys, text, key):
+    out = tmp_path / "never"
+    assert cli.main(["run", "--case", "a", "--config", _config(tmp_path, text), "--backend", "cpu", "--out", str(out)]) == 2
+    error = capsys.readouterr().err
+    assert key in error and "cfg.toml" in error and not out.exists()
+
+
+def test_a_case_the_config_lacks_is_refused_naming_the_config(tmp_path, capsys):
+    path = _config(tmp_path, "[[case]]\nname = 'a'\ndx = 0.0\n")
+    assert cli.main(["run", "--case", "lateral", "--config", path, "--backend", "cpu", "--out", str(tmp_path / "x")]) == 2
+    error = capsys.readouterr().err
+    assert "lateral" in error and "cfg.toml" in error and "use one of a" in error
