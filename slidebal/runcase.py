@@ -25,7 +25,6 @@ import concurrent.futures
 import dataclasses
 import multiprocessing
 import pathlib
-import tomllib
 
 import numpy as np
 import pandas as pd
@@ -69,7 +68,7 @@ class Case:
 
 def paper_cases() -> dict[str, tuple[float, float]]:
     """name -> (dx, dy) [m] of the [[case]] tables of sweeps/paper.toml, in its order."""
-    return {c["name"]: (float(c["dx"]), float(c["dy"])) for c in tomllib.loads(PAPER.read_text()).get("case", [])}
+    return {c.name: (float(c.values()["dx"]), float(c.values()["dy"])) for c in sweep_config(PAPER).case}
 
 
 def sweep_config(path: str) -> config.SweepConfig:
@@ -146,7 +145,7 @@ def _places(case_names: list[str] | None, dx, dy, cfg: config.SweepConfig) -> li
 
 def plan(args: argparse.Namespace) -> tuple[list[Case], pathlib.Path]:
     """Check every input and the out folder; writes nothing."""
-    cfg = sweep_config(getattr(args, "config", None) or PAPER)
+    cfg = sweep_config(args.config or PAPER)
     places = _places(args.case, args.dx, args.dy, cfg)
     duration = cfg.simulator_settings().duration if args.duration is None else args.duration
     if not duration > 0:
