@@ -10,6 +10,7 @@
     <body name="stance_foot" pos="0 0 0.06825">
       <inertial pos="0.087 0 -0.034125" mass="1.0875" diaginertia="0.00126169 0.0173612 0.0173612"/>
       <joint name="root" type="free"/>
+      <geom name="stance_foot_geom" size="0.048125 0.084875" pos="0.087 0 -0.034125" quat="0.707107 0 -0.707107 0" type="capsule" contype="0" conaffinity="0" rgba="0.7 0.6 0.5 1"/>
       <geom name="stance_sole" size="0.133 0.048125 0.034125" pos="0.087 0 -0.034125" type="box" contype="0" conaffinity="0" rgba="0.3 0.3 0.35 1"/>
       <geom name="stance_foot_contact0" size="0.005" pos="0.22 0.048125 -0.06325" rgba="0.3 0.3 0.35 1"/>
       <geom name="stance_foot_contact1" size="0.005" pos="0.22 -0.048125 -0.06325" rgba="0.3 0.3 0.35 1"/>
@@ -45,6 +46,7 @@
                   <inertial pos="0.087 0 -0.034125" mass="1.0875" diaginertia="0.00126169 0.0173612 0.0173612"/>
                   <joint name="swing_ankle_pitch" range="-0.8 0.8" axis="0 1 0" limited="true"/>
                   <joint name="swing_ankle_roll" range="-0.6 0.6" axis="1 0 0" limited="true"/>
+                  <geom name="swing_foot_geom" size="0.048125 0.084875" pos="0.087 0 -0.034125" quat="0.707107 0 -0.707107 0" type="capsule" contype="0" conaffinity="0" rgba="0.7 0.6 0.5 1"/>
                   <geom name="swing_sole" size="0.133 0.048125 0.034125" pos="0.087 0 -0.034125" type="box" contype="0" conaffinity="0" rgba="0.3 0.3 0.35 1"/>
                   <geom name="swing_foot_contact0" size="0.005" pos="0.22 0.048125 -0.06325" rgba="0.3 0.3 0.35 1"/>
                   <geom name="swing_foot_contact1" size="0.005" pos="0.22 -0.048125 -0.06325" rgba="0.3 0.3 0.35 1"/>
@@ -60,6 +62,15 @@
   </worldbody>
 
   <contact>
+    <pair geom1="stance_thigh_geom" geom2="swing_thigh_geom" condim="1"/>
+    <pair geom1="stance_thigh_geom" geom2="swing_shank_geom" condim="1"/>
+    <pair geom1="stance_thigh_geom" geom2="swing_foot_geom" condim="1"/>
+    <pair geom1="stance_shank_geom" geom2="swing_thigh_geom" condim="1"/>
+    <pair geom1="stance_shank_geom" geom2="swing_shank_geom" condim="1"/>
+    <pair geom1="stance_shank_geom" geom2="swing_foot_geom" condim="1"/>
+    <pair geom1="stance_foot_geom" geom2="swing_thigh_geom" condim="1"/>
+    <pair geom1="stance_foot_geom" geom2="swing_shank_geom" condim="1"/>
+    <pair geom1="stance_foot_geom" geom2="swing_foot_geom" condim="1"/>
     <exclude body1="stance_foot" body2="swing_foot"/>
   </contact>
 

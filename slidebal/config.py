@@ -171,8 +171,7 @@ def _settings_fields() -> dict[str, Any]:
         "duration": Field(gt=0),
         "sim_dt": Field(gt=0),
         "control_every": Field(ge=1),
-        "com_tolerance": Field(gt=0),
-        "velocity_tolerance": Field(gt=0),
+        **{f.name: Field(gt=0) for f in dataclasses.fields(Settings) if f.name.endswith(("_tolerance", "_window"))},
         "trace_every": Field(ge=1),
     }
     hints = typing.get_type_hints(Settings)

@@ -29,6 +29,10 @@ ASSET = pathlib.Path(__file__).resolve().parents[1] / "assets" / "biped.xml"  # 
 LINKS = ("stance_foot", "stance_shank", "stance_thigh", "torso", "swing_thigh", "swing_shank", "swing_foot")
 SOLES = ("stance_sole", "swing_sole")  # sole boxes (shape, tilt and clearance measures)
 CONTACTS = tuple(f"{foot}_contact{i}" for foot in ("stance_foot", "swing_foot") for i in range(4))
+# The legs' capsules, stance side then swing side (a foot's capsule spans its sole box); each swing
+# capsule touches each stance capsule (LEG_PAIRS), frictionless, in the plant and nowhere else.
+LEG_CAPSULES = tuple(f"{side}_{part}_geom" for side in ("stance", "swing") for part in ("thigh", "shank", "foot"))
+LEG_PAIRS = tuple((a, b) for a in range(3) for b in range(3, 6))  # (stance, swing) indices into LEG_CAPSULES
 
 
 def _add_link(parent, name, pos, mass, com, inertia):
@@ -47,9 +51,13 @@ def _segment_inertia(mass, length, gyration, radius):
     return (transverse, transverse, 0.5 * mass * radius**2)
 
 
-def _add_capsule(body, name, z0, z1, radius, y=0.0):
+def _add_capsule(body, name, a, b, radius, y=0.0, z=0.0, axis=2):
+    """A capsule from a to b [m] along body axis `axis` (2: z, at x = 0, y; 0: x, at y, z); it
+    collides only through explicit pairs (LEG_PAIRS)."""
+    ends = np.array([[0.0, y, z]] * 2)
+    ends[:, axis] = a, b
     geom = body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[radius, 0, 0])
-    geom.fromto = [0, y, z0, 0, y, z1]
+    geom.fromto = list(ends.reshape(-1))
     geom.contype = geom.conaffinity = 0
     geom.rgba = [0.7, 0.6, 0.5, 1]
 
@@ -69,6 +77,8 @@ def _add_foot(parent, name, pos, p: BipedParams):
     k = p.foot.gyration * lx
     inertia = (m * (ly**2 + lz**2) / 12, m * k**2, m * k**2)
     body = _add_link(parent, name, pos, m, centre, inertia)
+    radius = 0.5 * ly  # the leg contacts' foot: a capsule as wide as the sole, along it
+    _add_capsule(body, f"{name}_geom", p.toe - lx + radius, p.toe - radius, radius, z=centre[2], axis=0)
     sole = body.add_geom(name=name.replace("foot", "sole"), type=mujoco.mjtGeom.mjGEOM_BOX)
     sole.size = [0.5 * lx, 0.5 * ly, 0.5 * lz]
     sole.pos = list(centre)
@@ -130,6 +140,10 @@ def build_spec(p: BipedParams = BipedParams(), floating: bool = True) -> mujoco.
     # contacts, which MJX carries in every step (64 of its 108 constraint rows) though they touch
     # only where two corners meet (docs/benchmarks.md, "The feet no longer collide with each other").
     spec.add_exclude(bodyname1="stance_foot", bodyname2="swing_foot")
+    if floating:  # the legs collide with each other (frictionless: one constraint row a pair)
+        for a, b in LEG_PAIRS:
+            pair = spec.add_pair(geomname1=LEG_CAPSULES[a], geomname2=LEG_CAPSULES[b])
+            pair.condim = 1
 
     for j in p.joints:
         joint = spec.body(j.body).add_joint(name=j.name, type=mujoco.mjtJoint.mjJNT_HINGE, axis=list(j.axis))

@@ -37,7 +37,7 @@ from slidebal.outputs import NAMES
 from slidebal.params import JOINTS, BipedParams
 from slidebal.plants import resolve_backend
 from slidebal.sim import cell
-from slidebal.sim.episode import METRICS, fall_cause_names
+from slidebal.sim.episode import METRICS, outcome_name
 from slidebal.simulator import Settings
 from slidebal.store import check_writable
 
@@ -281,6 +281,7 @@ def write(case: Case, results: list[tuple[dict, dict]], out: pathlib.Path, comma
         tables[controller].to_csv(out / f"trace_{controller}.csv", index=False)
         qpos[controller] = trace["qpos"]
         rows.append({"controller": controller, **{k: metrics[k] for k in METRICS},
+                     "outcome": outcome_name(metrics["outcome"], metrics["fall_cause"]),
                      "dx": case.dx, "dy": case.dy, "backend": case.backend, "duration": case.settings.duration})
     summary = pd.DataFrame(rows)
     summary.to_csv(out / "summary.csv", index=False)
@@ -288,9 +289,9 @@ def write(case: Case, results: list[tuple[dict, dict]], out: pathlib.Path, comma
     (out / "README.md").write_text(_readme(case, command_line, paths, notes))
     for note in notes:
         print(f"note: {note}")
-    columns = ["controller", "success", "fell", "fall_time", "fall_cause", "settle_time", "slack_time",
-               "min_fri_margin", "min_model_fz", "final_com_error"]
-    shown = summary[columns].assign(fall_cause=summary["fall_cause"].map(fall_cause_names))
+    columns = ["controller", "success", "outcome", "fall_time", "settle_time", "slack_time",
+               "min_fri_margin", "min_leg_distance", "max_foot_slip", "final_com_error"]
+    shown = summary[columns]
     print(f"{case.label}:")
     print(shown.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
 

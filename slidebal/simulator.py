@@ -48,8 +48,20 @@ class Settings:
     duration: float = 3.0  # [s] episode length
     sim_dt: float = 0.002  # [s] plant time step
     control_every: int = 1  # plant steps per control step
-    com_tolerance: float = 0.02  # [m] success: horizontal COM error at the end
-    velocity_tolerance: float = 0.05  # [m/s] success: COM speed at the end
+    # success is quiet standing, held: over the episode's last quiet_window, no fall and every
+    # tolerance below kept (COM error and speed, hinge speeds, COM slack, body roll and pitch, swing
+    # ankle); over the whole episode, the legs never overlapping deeper than penetration_tolerance
+    # and the stance foot never sliding or turning as far as its tolerances (sim/episode.py, OUTCOMES).
+    com_tolerance: float = 0.02  # [m] horizontal COM error from its setpoint
+    velocity_tolerance: float = 0.05  # [m/s] horizontal COM speed
+    joint_speed_tolerance: float = 0.2  # [rad/s] every hinge's speed
+    slack_tolerance: float = 0.05  # [m/s^2] the COM x/y acceleration slacks of the sliding controller's QP
+    posture_tolerance: float = 0.0873  # [rad] (5 deg) body roll and pitch from their setpoints
+    swing_tolerance: float = 0.05  # [m] swing ankle from its setpoint
+    quiet_window: float = 0.5  # [s]
+    penetration_tolerance: float = 0.005  # [m] deepest overlap of two leg capsules
+    slip_tolerance: float = 0.01  # [m] stance ankle's horizontal travel from its start
+    turn_tolerance: float = 0.0873  # [rad] (5 deg) stance foot's yaw from its start
     trace_every: int = 10  # plant steps between kept trace samples
     # jax backend precision. float32 is faster; its QP solves leave 5-15 % of an episode's control steps
     # unsolved (metric qp_unsolved; docs/benchmarks.md, "The controller's own QPs, and float32").

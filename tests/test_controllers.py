@@ -1,12 +1,13 @@
 """The sliding controller's QP (full vs condensed, with Clarabel) and the controllers' torques."""
 
 import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
 
 import slidebal  # noqa: F401
-from slidebal import capi, fri, model, outputs, plant
+from slidebal import capi, fri, kinematics, legs, model, outputs, plant
 from slidebal.controllers import qp_problem, sliding, static_jacobian
 from slidebal.params import BipedParams
 from slidebal.qp import QP, solve_qp, solve_reference
@@ -27,6 +28,10 @@ def _controller_problem(c, perturb=None):
         q, qdot = perturb(q0) if perturb else (q0, np.zeros(12))
         kin, dyn = capi.evaluate(cm, mujoco.MjData(cm), q, qdot)
         return (ctx, *fn.prepare(ctx, kin, dyn, q))
+
+
+LEG_ROWS = slice(-len(model.LEG_PAIRS), None)  # the condensed QP's last rows: the legs', after the swing sole's four
+SWING_ROWS = slice(-4 - len(model.LEG_PAIRS), -len(model.LEG_PAIRS))
 
 
 @pytest.fixture(scope="module")
@@ -182,7 +187,7 @@ def test_swing_floor_rows_predict_the_swing_spheres_height_over_the_look_ahead(s
             qddot = rng.normal(0, 3.0, 12)
             z, zdot, zddot = _along_path(cm, d, np.asarray(pr.q), np.asarray(pr.kin.qdot), qddot,
                                          lambda d: d.geom_xpos[spheres, 2].copy())  # (4,) [m] sphere centres' z
-            G, h = np.asarray(qp.G)[-4:], np.asarray(qp.h)[-4:]
+            G, h = np.asarray(qp.G)[SWING_ROWS], np.asarray(qp.h)[SWING_ROWS]
             predicted = floor + (h - G @ qddot) * T**2 / 2  # row @ qddot <= h  <=>  predicted >= floor
             np.testing.assert_allclose(predicted, z + zdot * T + zddot * T**2 / 2, atol=2e-6)
     assert floor == cell.scalars()["swing_clearance"] + BipedParams().contact_radius
@@ -199,8 +204,51 @@ def test_swing_floor_rows_are_off_for_a_negative_clearance(steps):
         ctx, pr, _ = steps[1]
         off = qp_problem.condensed(pr, ctx.sliding.limits._replace(swing_floor=floor[1]), ctx.sliding.weights)
     np.testing.assert_allclose(floor, [0.02 + BipedParams().contact_radius, -np.inf])
-    np.testing.assert_array_equal(np.asarray(off.G)[-4:], 0.0)
-    np.testing.assert_array_equal(np.asarray(off.h)[-4:], 1.0)
+    np.testing.assert_array_equal(np.asarray(off.G)[SWING_ROWS], 0.0)
+    np.testing.assert_array_equal(np.asarray(off.h)[SWING_ROWS], 1.0)
+
+
+def _leg_gaps(cm, ids):
+    return lambda d: np.array([mujoco.mj_geomDistance(cm, d, ids[a], ids[b], 10.0, None) for a, b in model.LEG_PAIRS])
+
+
+@pytest.mark.parametrize("moving", [False, True])
+def test_leg_rows_predict_each_pairs_gap_over_the_look_ahead(steps, moving):
+    """The last nine rows of the condensed QP read the gap of each swing/stance capsule pair at the
+    look-ahead T along q + qdot t + qddot t^2 / 2, against MuJoCo's geom distances on that path
+    (central differences in t). At rest (qdot = 0) to second order; moving, the rows leave out the
+    terms of the pair's normal turning, which depend on qdot alone, so the part that qddot drives
+    (the difference of two qddot's predictions) is checked."""
+    cm = model.controller_model(BipedParams())
+    d = mujoco.MjData(cm)
+    gaps = _leg_gaps(cm, legs.geom_ids(cm))
+    rng = np.random.default_rng(2)
+    with jax.enable_x64(True):
+        for ctx, pr, _ in steps:
+            qdot = np.asarray(pr.kin.qdot) if moving else np.zeros(12)
+            here = pr._replace(kin=kinematics.kinematics(ctx.chain, pr.q, jnp.asarray(qdot)))
+            G, h = (np.asarray(a) for a in qp_problem._leg_rows(here, ctx.sliding.limits))
+            T, gap = float(ctx.sliding.limits.horizon), float(ctx.sliding.limits.leg_gap)
+            predicted, exact = [], []
+            for qddot in rng.normal(0, 3.0, (2, 12)):
+                z, zdot, zddot = _along_path(cm, d, np.asarray(pr.q), qdot, qddot, gaps)
+                predicted.append(gap + (h - G @ qddot) * T**2 / 2)  # row @ qddot <= h  <=>  predicted >= gap
+                exact.append(z + zdot * T + zddot * T**2 / 2)
+            if moving:
+                np.testing.assert_allclose(predicted[1] - predicted[0], exact[1] - exact[0], atol=2e-6)
+            else:
+                np.testing.assert_allclose(predicted, exact, atol=2e-6)
+    assert gap == cell.scalars()["leg_clearance"]
+
+
+def test_leg_rows_are_the_qps_last_and_off_for_a_negative_clearance(steps):
+    ctx, pr, qp = steps[1]
+    with jax.enable_x64(True):
+        rows, _ = qp_problem._leg_rows(pr, ctx.sliding.limits)
+        off = qp_problem.condensed(pr, ctx.sliding.limits._replace(leg_gap=-jnp.inf), ctx.sliding.weights)
+    np.testing.assert_allclose(np.asarray(qp.G)[LEG_ROWS], rows, rtol=1e-12, atol=1e-12)  # jit vs eager
+    np.testing.assert_array_equal(np.asarray(off.G)[LEG_ROWS], 0.0)
+    np.testing.assert_array_equal(np.asarray(off.h)[LEG_ROWS], 1.0)
 
 
 def test_polygon_margin_is_per_cell():

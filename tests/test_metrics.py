@@ -68,7 +68,7 @@ def test_centre_of_pressure_is_read_in_the_foot_frame():
         rotation = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
         obs = episode.Observation(com=jnp.zeros(3), pelvis_z=0.0, foot_tilt_cos=1.0, ankle_z=0.0,
                                   ankle_xy=jnp.asarray(ankle), foot_heading=jnp.asarray(heading), swing_min_z=1.0,
-                                  cop=jnp.zeros(2))
+                                  cop=jnp.zeros(2), leg_gap=0.1)
         np.testing.assert_allclose(episode._in_foot_frame(jnp.asarray(ankle + rotation @ local), obs), local,
                                    atol=1e-12)
 
@@ -81,13 +81,25 @@ def standing():
         ctx = jax.tree.map(lambda x: x[0], context(cell.defaults(1)))
     stand = episode.Observation(com=jnp.asarray(ctx.y_set[:3]), pelvis_z=ctx.pelvis_z0, foot_tilt_cos=1.0,
                                 ankle_z=float(ctx.chain.body_pos[0, 2]), ankle_xy=jnp.zeros(2),
-                                foot_heading=jnp.array([1.0, 0.0]), swing_min_z=0.1, cop=jnp.zeros(2))
+                                foot_heading=jnp.array([1.0, 0.0]), swing_min_z=0.1, cop=jnp.zeros(2), leg_gap=0.1)
     return ctx, stand
 
 
-def _info(qp_unsolved=False, slack=jnp.zeros(12)):
+TOL = episode.Tolerances.of(Settings())
+
+
+def _info(qp_unsolved=False, slack=jnp.zeros(12), y=None):
+    """A step's info; y None: the outputs at the default cell's setpoint."""
+    y = episode.posture.setpoint(*_nominal()) if y is None else y
     return episode.StepInfo(fri=jnp.zeros(2), fz=jnp.asarray(700.0), yddot_des=jnp.zeros(12), ycont=jnp.zeros(12),
-                            slack=slack, tau=jnp.zeros(12), qp_unsolved=jnp.array(qp_unsolved))
+                            slack=slack, tau=jnp.zeros(12), qp_unsolved=jnp.array(qp_unsolved), y=jnp.asarray(y))
+
+
+def _nominal():
+    from slidebal import kinematics, model, posture
+
+    base = kinematics.chain_from_model(model.controller_model(), jnp.float64)
+    return base, posture.nominal(base)
 
 
 def test_fall_cause_names_the_criteria_that_tripped_first(standing):
@@ -99,7 +111,7 @@ def test_fall_cause_names_the_criteria_that_tripped_first(standing):
                  foot_lifted=dict(ankle_z=ankle_z + 0.02), swing_touched=dict(swing_min_z=0.0),
                  not_finite=dict(com=jnp.full(3, jnp.nan)))
     assert tuple(falls) == episode.FALL_CAUSES
-    step = lambda tally, obs: episode.update(tally, ctx, obs, _info(), ctx.q0, 0.1, 0.002, 0.02)  # noqa: E731
+    step = lambda tally, obs: episode.update(tally, ctx, obs, _info(), ctx.q0, jnp.zeros(12), 0.1, 0.002, TOL)  # noqa: E731
     tally = step(episode.start_tally(ctx, stand), stand)
     assert not tally.fell and int(tally.fall_cause) == 0
     for k, change in enumerate(falls.values()):
@@ -115,7 +127,7 @@ def test_qp_unsolved_counts_the_live_steps_on_unsolved_qps(standing):
     """Three steps on unsolved QPs and one solved count 3; the step that falls counts, later ones not."""
     ctx, stand = standing
     step = lambda tally, unsolved, obs=stand: episode.update(  # noqa: E731
-        tally, ctx, obs, _info(unsolved), ctx.q0, 0.1, 0.002, 0.02)
+        tally, ctx, obs, _info(unsolved), ctx.q0, jnp.zeros(12), 0.1, 0.002, TOL)
     tally = episode.start_tally(ctx, stand)
     for unsolved in (True, False, True, True):
         tally = step(tally, unsolved)
@@ -133,16 +145,17 @@ def test_slack_time_is_when_the_com_slack_last_exceeded_the_tolerance(standing):
     tally = episode.start_tally(ctx, stand)
     for t, entries in slacks.items():
         slack = jnp.zeros(12).at[jnp.array(list(entries))].set(jnp.array(list(entries.values())))
-        tally = episode.update(tally, ctx, stand, _info(slack=slack), ctx.q0, t, 0.002, 0.02)
-    assert float(episode.metrics(tally, 0.05, 0.02, 0.002)["slack_time"]) == pytest.approx(0.3)
-    fallen = episode.update(tally, ctx, stand._replace(pelvis_z=0.0), _info(), ctx.q0, 0.6, 0.002, 0.02)
-    assert np.isnan(float(episode.metrics(fallen, 0.05, 0.02, 0.002)["slack_time"]))
+        tally = episode.update(tally, ctx, stand, _info(slack=slack), ctx.q0, jnp.zeros(12), t, 0.002, TOL)
+    assert float(episode.metrics(tally, TOL, 0.002)["slack_time"]) == pytest.approx(0.3)
+    fallen = episode.update(tally, ctx, stand._replace(pelvis_z=0.0), _info(), ctx.q0, jnp.zeros(12), 0.6, 0.002, TOL)
+    assert np.isnan(float(episode.metrics(fallen, TOL, 0.002)["slack_time"]))
 
 
 def test_com_error_is_read_in_the_setpoints_frame(standing):
     """The foot has slid by (1, 2) cm and turned by 0.1 rad, and the COM stands at the setpoint as
     the foot carries it: a cell whose setpoint is fixed to the foot ("foot") sees no error and
-    succeeds; one that holds it in the world ("world") sees the 2.2 cm slide and fails."""
+    succeeds; one that holds it in the world ("world") sees the 2.2 cm slide as a COM error
+    (unsettled; the tally starts on the moved foot, so the slide is not a slip)."""
     ctx, stand = standing
     yaw, ankle = 0.1, jnp.array([0.01, 0.02])
     rotation = jnp.array([[jnp.cos(yaw), -jnp.sin(yaw)], [jnp.sin(yaw), jnp.cos(yaw)]])
@@ -151,8 +164,8 @@ def test_com_error_is_read_in_the_setpoints_frame(standing):
                            foot_heading=jnp.array([jnp.cos(yaw), jnp.sin(yaw)]))
     for setpoint, expected in (("foot", 0.0), ("world", float(jnp.linalg.norm(carried - ctx.y_set[:2])))):
         here = ctx._replace(com_world=jnp.asarray(setpoint == "world"))
-        tally = episode.update(episode.start_tally(here, moved), here, moved, _info(), ctx.q0, 0.1, 0.002, 0.02)
-        metrics = episode.metrics(tally, 0.05, 0.02, 0.002)
+        tally = episode.update(episode.start_tally(here, moved), here, moved, _info(), ctx.q0, jnp.zeros(12), 0.1, 0.002, TOL)
+        metrics = episode.metrics(tally, TOL, 0.002)
         assert float(metrics["final_com_error"]) == pytest.approx(expected, abs=1e-9)
-        assert bool(metrics["success"]) == (expected < 0.02)
+        assert episode.OUTCOMES[int(metrics["outcome"])] == ("recovered" if expected < 0.02 else "unsettled")
     assert expected > 0.02

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from slidebal import model
-from slidebal.model import ASSET, CONTACTS, LINKS
+from slidebal.model import LEG_CAPSULES, LEG_PAIRS, ASSET, CONTACTS, LINKS
 from slidebal.params import JOINTS, BipedParams
 
 P = BipedParams()
@@ -102,7 +102,7 @@ def test_asset_loads_as_plant(plant):
         np.testing.assert_allclose(getattr(m, field), getattr(plant, field), rtol=1e-5, atol=1e-9, err_msg=field)
 
 
-def test_only_soles_and_floor_collide(plant, controller):
+def test_only_soles_and_floor_collide_and_the_legs_by_pairs(plant, controller):
     colliding = {plant.geom(g).name for g in range(plant.ngeom)
                  if plant.geom_contype[g] or plant.geom_conaffinity[g]}
     assert colliding == {"floor", *CONTACTS}
@@ -110,11 +110,16 @@ def test_only_soles_and_floor_collide(plant, controller):
     ids = {n: mujoco.mj_name2id(plant, mujoco.mjtObj.mjOBJ_GEOM, n) for n in colliding}
     for sole in CONTACTS:
         assert plant.geom_contype[ids[sole]] & plant.geom_conaffinity[ids["floor"]]
-    # MJX carries every candidate pair in every step: the 8 sphere-floor pairs alone (24 without
-    # the exclusion of the feet)
+    # the legs: each swing capsule with each stance capsule, frictionless (one constraint row each)
+    pairs = {(plant.geom(plant.pair_geom1[k]).name, plant.geom(plant.pair_geom2[k]).name) for k in range(plant.npair)}
+    assert pairs == {(LEG_CAPSULES[a], LEG_CAPSULES[b]) for a, b in LEG_PAIRS} and len(pairs) == 9
+    assert all(name.startswith("stance") for name, _ in pairs) and all(name.startswith("swing") for _, name in pairs)
+    assert set(plant.pair_dim) == {1} and controller.npair == 0
+    # MJX carries every candidate pair in every step: the 8 sphere-floor pairs (24 without the
+    # exclusion of the feet) and the 9 leg pairs
     from slidebal._mjx_import import mjx
 
-    assert mjx.make_data(mjx.put_model(plant))._impl.contact.dist.shape == (len(CONTACTS),)
+    assert mjx.make_data(mjx.put_model(plant))._impl.contact.dist.shape == (len(CONTACTS) + len(LEG_PAIRS),)
     # the welded controller model has no floor and never needs contacts
     assert "floor" not in {controller.geom(g).name for g in range(controller.ngeom)}
 

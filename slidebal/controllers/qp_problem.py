@@ -7,19 +7,21 @@ Full form (paper section II.C), variables in this order:
 equalities: slack + ycont = yddot_des (eq. 15); ycont = Psi qddot + Psi_const (eq. 8, 12); link
 COM and angular accelerations = J qddot + Jdot qdot (eq. 8); tau = H qddot + C qdot + g (eq. 1).
 Inequalities: torque bounds on tau, joint-angle limits as bounds on qddot, the FRI inside the
-(shrunk) support polygon and F_z >= fz_min (eq. 16), optionally friction on the stance foot
-(beyond the paper: |F_x|, |F_y| <= mu F_z and the vertical moment |M_z| <= mu r F_z, so that the
-welded-foot model's foot neither slides nor turns), and optionally the swing sole above the floor
-(beyond the paper: each corner's height predicted over the look-ahead stays above a clearance, so
-that the QP cannot lower the swing foot onto the floor to use the leg as a counterweight).
+(shrunk) support polygon and F_z >= fz_min (eq. 16), and beyond the paper: friction on the stance
+foot (the horizontal force inside the pyramid inscribed in the friction cone and the vertical
+moment |M_z| <= mu r F_z, so that the welded-foot model's foot neither slides nor turns), the swing
+sole above the floor (each corner's height predicted over the look-ahead stays above a clearance,
+so that the QP cannot lower the swing foot onto the floor to use the leg as a counterweight), and
+the legs apart (each swing/stance capsule pair's gap predicted over the look-ahead stays above a
+clearance). Each family beyond the paper can be switched off (always-true rows, same shapes).
 Cost: 1/2 sum w_s slack^2 + 1/2 sum w_tau tau^2 + 1/2 eps |qddot|^2.
 
 (The paper lists only wdot_x, wdot_y; with world-frame link inertias that are not diagonal the
 FRI needs all three components, so all three are variables here.)
 
 Every variable other than qddot is an affine function of qddot, so the condensed form has qddot
-alone: n variables, 2n torque rows + 5 FRI rows + 6 friction rows + 4 swing-sole rows (always-true
-when off) and n two-sided bounds. The controller solves the condensed form; a test shows with Clarabel that both give the same qddot
+alone: n variables, 2n torque rows + 5 FRI rows + 6 friction rows + 4 swing-sole rows + 9 leg rows
+and n two-sided bounds. The controller solves the condensed form; a test shows with Clarabel that both give the same qddot
 and torques.
 """
 
@@ -30,7 +32,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from slidebal import fri
+from slidebal import fri, legs
 from slidebal.dynamics import Dynamics
 from slidebal.kinematics import Kinematics
 from slidebal.model import LINKS
@@ -55,6 +57,9 @@ class Limits(NamedTuple):
     grip_radius: jax.Array  # () [m] r of |M_z| <= mu r F_z, the foot's torsional friction arm
     swing_spheres: jax.Array  # (4, 3) [m] the swing foot's corner contact sphere centres, foot frame
     swing_floor: jax.Array  # () [m] least height of those centres over the look-ahead; -inf: no such rows
+    leg_ends: jax.Array  # (6, 2, 3) [m] the leg capsules' ends in their links' COM frames (legs.capsules)
+    leg_radius: jax.Array  # (6,) [m]
+    leg_gap: jax.Array  # () [m] least gap of each swing/stance capsule pair over the look-ahead; -inf: no such rows
 
 
 class Weights(NamedTuple):
@@ -95,10 +100,11 @@ def _fri_rows(aff_rows, aff_const, lim: Limits):
 
 
 def _friction_rows(w_rows, w_const, fz_rows, fz_const, lim: Limits):
-    """|F_x|, |F_y| <= mu F_z and |M_z| <= mu r F_z as 6 rows, from [F_x, F_y, M_z] = w_rows @ v +
+    """|F_x|, |F_y| <= mu F_z / sqrt(2) (the pyramid inside the friction cone |F_xy| <= mu F_z) and
+    |M_z| <= mu r F_z as 6 rows, from [F_x, F_y, M_z] = w_rows @ v +
     w_const (3, m), (3,); mu <= 0 gives always-true rows (kept for a fixed shape)."""
     mu = lim.friction
-    cap = jnp.stack([mu, mu, mu * lim.grip_radius])  # (3,) [-, -, m] bound of each / F_z
+    cap = jnp.stack([mu / jnp.sqrt(2.0), mu / jnp.sqrt(2.0), mu * lim.grip_radius])  # (3,) [-, -, m] bound of each / F_z
     rows = jnp.concatenate([w_rows - cap[:, None] * fz_rows, -w_rows - cap[:, None] * fz_rows])
     rhs = jnp.concatenate([cap * fz_const - w_const, cap * fz_const + w_const])
     return jnp.where(mu > 0, rows, 0.0), jnp.where(mu > 0, rhs, 1.0)
@@ -124,6 +130,40 @@ def _swing_floor_rows(ankle_rows, ankle_const, wdot_rows, wdot_const, pr: Proble
     return jnp.where(on, -rows, 0.0), jnp.where(on, rhs, 1.0)
 
 
+def _leg_rows(pr: Problem, lim: Limits):
+    """Rows (9, n) and rhs (9,) of  rows @ qddot <= rhs  keeping each swing/stance capsule pair's gap
+    d above lim.leg_gap over the look-ahead T: d + ddot T + dddot T^2 / 2 >= gap (as _joint_bounds;
+    the 2 / T of ddot is the rows' damping). At the pair's closest points a (stance link) and b
+    (swing link), with n the unit vector from a to b, ddot = n . (v_b - v_a) and dddot = n . (acc_b -
+    acc_a), the turn of n and the slide of the closest points left out (as in the collision-avoidance
+    limits of QP inverse kinematics). A point at r from its link's COM moves at com_jac qdot +
+    omega x r, so n . v = (n^T com_jac + (r x n)^T ang_jac) qdot."""
+    kin = pr.kin
+    links = jnp.asarray(legs.CAPSULE_LINKS)
+    ends = kin.com[links][:, None, :] + einsum("kij,kej->kei", kin.rot[links], lim.leg_ends)  # (6, 2, 3) world
+    omega = einsum("kin,n->ki", kin.ang_jac[links], kin.qdot)  # (6, 3)
+
+    def side(k, point, n):  # n . J, n . v, n . bias of a point on capsule k's link
+        r = point - kin.com[links[k]]
+        row = matmul(n, kin.com_jac[links[k]]) + matmul(jnp.cross(r, n), kin.ang_jac[links[k]])
+        bias = kin.com_bias[links[k]] + jnp.cross(kin.ang_bias[links[k]], r) + jnp.cross(omega[k], jnp.cross(omega[k], r))
+        return row, jnp.sum(row * kin.qdot), jnp.sum(n * bias)
+
+    def pair(i, j):
+        a, b = legs.closest_points(ends[i, 0], ends[i, 1], ends[j, 0], ends[j, 1])
+        span = jnp.linalg.norm(b - a)
+        n = (b - a) / jnp.maximum(span, 1e-9)
+        (ra, va, ca), (rb, vb, cb) = side(i, a, n), side(j, b, n)
+        d = span - lim.leg_radius[i] - lim.leg_radius[j]
+        return rb - ra, vb - va, cb - ca, d
+
+    rows, ddot, const, d = (jnp.stack(x) for x in zip(*(pair(i, j) for i, j in legs.LEG_PAIRS)))
+    T = lim.horizon
+    on = jnp.isfinite(lim.leg_gap)
+    rhs = const + 2.0 * (d + ddot * T - jnp.where(on, lim.leg_gap, 0.0)) / T**2
+    return jnp.where(on, -rows, 0.0), jnp.where(on, rhs, 1.0)
+
+
 def _horizontal_force(pr: Problem):
     """[F_x, F_y] of the floor on the stance foot, affine in qddot: sum_i m_i a_i (static foot)."""
     rows = einsum("l,lkn->kn", pr.mass[1:], pr.kin.com_jac[1:, :2])
@@ -132,7 +172,7 @@ def _horizontal_force(pr: Problem):
 
 
 def condensed(pr: Problem, lim: Limits, w: Weights) -> QP:
-    """The QP over qddot alone: n variables, 2n + 15 rows, n two-sided bounds."""
+    """The QP over qddot alone: n variables, 2n + 24 rows, n two-sided bounds."""
     n = pr.q.shape[0]
     Psi, H = pr.out.Psi, pr.dyn.H
     r = pr.yddot_des - pr.out.Psi_const  # slack = r - Psi qddot
@@ -147,8 +187,9 @@ def condensed(pr: Problem, lim: Limits, w: Weights) -> QP:
                                      aff.rows[2], aff.const[2], lim)
     sw_rows, sw_rhs = _swing_floor_rows(pr.kin.swing_jac[2], pr.kin.swing_bias[2], pr.kin.ang_jac[SWING_FOOT, :2],
                                         pr.kin.ang_bias[SWING_FOOT, :2], pr, lim)
-    G = jnp.concatenate([H, -H, fri_rows, fr_rows, sw_rows])
-    h = jnp.concatenate([lim.torque - pr.dyn.bias, lim.torque + pr.dyn.bias, fri_rhs, fr_rhs, sw_rhs])
+    leg_rows, leg_rhs = _leg_rows(pr, lim)
+    G = jnp.concatenate([H, -H, fri_rows, fr_rows, sw_rows, leg_rows])
+    h = jnp.concatenate([lim.torque - pr.dyn.bias, lim.torque + pr.dyn.bias, fri_rhs, fr_rhs, sw_rhs, leg_rhs])
     lb, ub = _joint_bounds(pr, lim)
     return QP(P=0.5 * (P + P.T), q=q, G=G, h=h, lb=lb, ub=ub)
 
@@ -219,13 +260,14 @@ def full(pr: Problem, lim: Limits, w: Weights) -> QP:
     swing_wdot = L.wdot.start + 3 * (SWING_FOOT - 1) + jnp.arange(2)  # the links after the stance foot
     sw_rows, sw_rhs = _swing_floor_rows(select(L.ycont.start + SWING_Z), jnp.zeros((), dtype), select(swing_wdot),
                                         jnp.zeros(2, dtype), pr, lim)
-    G = jnp.concatenate([rows, fr_rows, sw_rows])
+    leg_rows, leg_rhs = _leg_rows(pr, lim)
+    G = jnp.concatenate([rows, fr_rows, sw_rows, jnp.zeros((leg_rows.shape[0], nv), dtype).at[:, L.qddot].set(leg_rows)])
     P = jnp.zeros(nv, dtype).at[L.slack].set(w.slack).at[L.tau].set(w.torque).at[L.qddot].set(w.regularization)
     big = jnp.full(nv, jnp.inf, dtype)
     qlo, qhi = _joint_bounds(pr, lim)
     lb = (-big).at[L.qddot].set(qlo).at[L.tau].set(-lim.torque)
     ub = big.at[L.qddot].set(qhi).at[L.tau].set(lim.torque)
-    h = jnp.concatenate([rhs, fr_rhs, sw_rhs])
+    h = jnp.concatenate([rhs, fr_rhs, sw_rhs, leg_rhs])
     return QP(P=jnp.diag(P), q=jnp.zeros(nv, dtype), G=G, h=h, A=A, b=b, lb=lb, ub=ub)
 
 

@@ -15,7 +15,9 @@ import numpy as np
 from slidebal.controllers.qp_problem import Limits, Weights
 from slidebal.controllers.sliding import SlidingGains
 from slidebal.controllers.static_jacobian import StaticGains
+from slidebal import legs
 from slidebal.dynamics import GRAVITY
+from slidebal.model import controller_model
 from slidebal.params import BipedParams
 from slidebal.simulator import Parameter, follow
 
@@ -58,7 +60,8 @@ PARAMETERS = (
     Parameter("polygon_margin", 0.015, "m", "the sliding controller's QP keeps the FRI this far inside the foot", 0.0, 0.04),
     Parameter("support_load", 0.95, "", "least vertical ground force the sliding controller's QP allows, / body weight", 0.0, 1.0),
     Parameter("swing_clearance", 0.01, "m", "the sliding controller's QP keeps the swing sole this high above the floor over its look-ahead (beyond the paper); negative: no such rows", -1.0, 0.3),
-    Parameter("foot_friction", 0.0, "", "friction coefficient the sliding controller's QP keeps the stance foot's ground force within; 0 -> no such rows", 0.0, 2.0),
+    Parameter("foot_friction", 1.0, "", "friction coefficient the sliding controller's QP keeps the stance foot's ground force within (the plant's: 1); 0 -> no such rows", 0.0, 2.0),
+    Parameter("leg_clearance", 0.01, "m", "the sliding controller's QP keeps every swing-leg capsule this far from every stance-leg capsule over its look-ahead (beyond the paper); negative: no such rows", -1.0, 0.3),
 )
 CHOICES = {p.name for p in PARAMETERS if p.choices}  # integer-coded parameters (index into the choices)
 
@@ -110,12 +113,15 @@ def sliding_gains(cells: Mapping, p: BipedParams, dtype, joint_inertia) -> Slidi
     n = len(p.joints)
     full = lambda x: jnp.broadcast_to(jnp.asarray(x, dtype), B + np.shape(x))  # noqa: E731
     polygon = jnp.stack(p.support_polygon(jnp.asarray(c["polygon_margin"], dtype)), -1)  # (B, 4) [m]
+    leg_ends, leg_radius = legs.capsules(controller_model(p))
     limits = Limits(
         torque=full(np.array([j.torque for j in p.joints])),
         q_min=full(np.array([j.range[0] for j in p.joints])), q_max=full(np.array([j.range[1] for j in p.joints])),
         polygon=polygon, horizon=full(JOINT_HORIZON), fz_min=c["support_load"] * p.mass * GRAVITY, friction=c["foot_friction"],
         grip_radius=full(GRIP_RADIUS), swing_spheres=full(np.array(p.contact_centres())),
         swing_floor=jnp.where(c["swing_clearance"] >= 0, c["swing_clearance"] + p.contact_radius, -jnp.inf),
+        leg_ends=full(leg_ends), leg_radius=full(leg_radius),
+        leg_gap=jnp.where(c["leg_clearance"] >= 0, c["leg_clearance"], -jnp.inf),
     )
     body_weights = (c["slack_weight_roll"], c["slack_weight_pitch"], c["slack_weight_yaw"])
     slack = _rows(c["slack_weight_com"], c["slack_weight_com"],

@@ -54,6 +54,32 @@ SWING_TOUCH = 0.002  # [m] swing sole closer to the floor than this: a step
 SLACK_TOLERANCE = 0.01  # [m/s^2]
 # The metric fall_cause: the sum of 2^k over the criteria k that tripped at the fall (0: no fall).
 FALL_CAUSES = ("trunk_low", "foot_rolled", "foot_lifted", "swing_touched", "not_finite")
+# What must hold over the quiet window at the episode's end (Tolerances), in Tally.restless_until's order.
+QUIET = ("com_error", "com_speed", "joint_speed", "slack", "posture", "swing_foot")
+# The metric outcome: an index into OUTCOMES, the first that applies of: fell; unsettled (one of
+# QUIET's first four broke in the quiet window); posture (the body's roll or pitch, or the swing
+# foot, off its setpoint in the window); legs_collided (a leg pair deeper than the penetration
+# tolerance, ever); foot_slipped (the stance foot slid or turned past its tolerance, ever). Else recovered.
+OUTCOMES = ("recovered", "fell", "unsettled", "posture", "legs_collided", "foot_slipped")
+
+
+class Tolerances(NamedTuple):
+    """What `success` (quiet standing, held) allows; static (Settings' fields of the same names)."""
+
+    com_tolerance: float  # [m] horizontal COM error, over the quiet window
+    velocity_tolerance: float  # [m/s] horizontal COM speed, over the window
+    joint_speed_tolerance: float  # [rad/s] every hinge's speed, over the window
+    slack_tolerance: float  # [m/s^2] the COM x/y acceleration slacks, over the window
+    posture_tolerance: float  # [rad] body roll and pitch from their setpoints, over the window
+    swing_tolerance: float  # [m] swing ankle from its setpoint, over the window
+    quiet_window: float  # [s] the episode's last stretch in which all the above hold
+    penetration_tolerance: float  # [m] deepest overlap of two leg capsules, over the whole episode
+    slip_tolerance: float  # [m] stance ankle's horizontal travel, over the whole episode
+    turn_tolerance: float  # [rad] stance foot's yaw, over the whole episode
+
+    @staticmethod
+    def of(settings) -> "Tolerances":
+        return Tolerances(*(getattr(settings, name) for name in Tolerances._fields))
 
 
 class Context(NamedTuple):
@@ -126,6 +152,7 @@ class StepInfo(NamedTuple):
     slack: jax.Array  # (12,) zero for the static controller
     tau: jax.Array  # (n,) [N m] to the plant
     qp_unsolved: jax.Array  # () bool: the sliding controller acted on a QP iterate its solver did not call solved
+    y: jax.Array  # (12,) the outputs at the step's start (controller model)
 
 
 def finish(ctx: Context, pr: Problem, qp, qddot, solved, state: sliding.SlidingState, q, qdot, dt):
@@ -141,7 +168,7 @@ def finish(ctx: Context, pr: Problem, qp, qddot, solved, state: sliding.SlidingS
     # controller's QP, solved in a mixed batch anyway, is not its).
     ycont = jnp.where(ctx.use_static, unrolled.matmul(pr.out.Psi, qddot_model) + pr.out.Psi_const, cmd.ycont)
     slack = jnp.where(ctx.use_static, 0.0, cmd.slack)
-    return tau, next_state, StepInfo(fri_xy, fz, pr.yddot_des, ycont, slack, tau, ~ctx.use_static & ~solved)
+    return tau, next_state, StepInfo(fri_xy, fz, pr.yddot_des, ycont, slack, tau, ~ctx.use_static & ~solved, pr.out.y)
 
 
 class Observation(NamedTuple):
@@ -155,6 +182,7 @@ class Observation(NamedTuple):
     foot_heading: jax.Array  # (2,) horizontal part of the stance sole's forward axis (yaw)
     swing_min_z: jax.Array  # () [m] lowest point of the swing sole
     cop: jax.Array  # (2,) [m] centre of pressure of the floor's contact forces
+    leg_gap: jax.Array  # () [m] least gap between a swing-leg and a stance-leg capsule (negative: overlap)
 
 
 def sole_min_z(pos, rot, half):
@@ -169,6 +197,9 @@ class Tally(NamedTuple):
     fall_time: jax.Array  # () [s], nan until a fall
     fall_cause: jax.Array  # () int32 bits of FALL_CAUSES at the fall, 0 until one
     unsettled_until: jax.Array  # () [s] last time the COM was outside the tolerance
+    restless_until: jax.Array  # (len(QUIET),) [s] last time each of QUIET broke its tolerance
+    time: jax.Array  # () [s] of the last update
+    min_leg_distance: jax.Array  # () [m] least leg gap (Observation.leg_gap)
     slack_until: jax.Array  # () [s] last time the COM acceleration slack exceeded SLACK_TOLERANCE
     min_fri_margin: jax.Array  # () [m]
     min_model_fz: jax.Array  # () [N]
@@ -192,7 +223,8 @@ def start_tally(ctx: Context, obs0: Observation) -> Tally:
     com0 = obs0.com.astype(dtype)
     z, inf = jnp.zeros((), dtype), jnp.full((), jnp.inf, dtype)
     return Tally(fell=jnp.array(False), fall_time=jnp.full((), jnp.nan, dtype), fall_cause=jnp.zeros((), jnp.int32),
-                 unsettled_until=z, slack_until=z,
+                 unsettled_until=z, restless_until=jnp.zeros(len(QUIET), dtype), time=z,
+                 min_leg_distance=jnp.asarray(obs0.leg_gap, dtype), slack_until=z,
                  min_fri_margin=inf, min_model_fz=inf, qp_unsolved=jnp.zeros((), jnp.int32), min_cop_margin=inf,
                  slack_integral=z, torque_integral=z, max_joint_use=z,
                  max_foot_slip=z, max_foot_yaw=z, ankle0=obs0.ankle_xy.astype(dtype),
@@ -221,7 +253,8 @@ def _yaw_between(u, v):
     return jnp.arctan2(u[0] * v[1] - u[1] * v[0], u[0] * v[0] + u[1] * v[1])
 
 
-def update(tally: Tally, ctx: Context, obs: Observation, info: StepInfo, q, t, dt, com_tolerance) -> Tally:
+def update(tally: Tally, ctx: Context, obs: Observation, info: StepInfo, q, qdot, t, dt, tol: Tolerances) -> Tally:
+    """The tally after a control step ending at time t [s]; q, qdot (n,): the joints at its start."""
     lim = ctx.sliding.limits
     causes = jnp.stack([obs.pelvis_z < TRUNK_DROP * ctx.pelvis_z0, obs.foot_tilt_cos < jnp.cos(FOOT_TILT),
                         obs.ankle_z > ctx.chain.body_pos[0, 2] + FOOT_LIFT, obs.swing_min_z < SWING_TOUCH,
@@ -230,6 +263,12 @@ def update(tally: Tally, ctx: Context, obs: Observation, info: StepInfo, q, t, d
     live = ~tally.fell
     error = _com_error(ctx, obs)
     speed = jnp.linalg.norm(obs.com[:2] - tally.com[:2]) / dt
+    off = info.y - ctx.y_set
+    restless = jnp.stack([error > tol.com_tolerance, speed > tol.velocity_tolerance,
+                          jnp.max(jnp.abs(qdot)) > tol.joint_speed_tolerance,
+                          jnp.max(jnp.abs(info.slack[:2])) > tol.slack_tolerance,
+                          jnp.max(jnp.abs(off[3:5])) > tol.posture_tolerance,
+                          jnp.linalg.norm(off[6:9]) > tol.swing_tolerance])  # (len(QUIET),) bool
     mid, half = 0.5 * (lim.q_max + lim.q_min), 0.5 * (lim.q_max - lim.q_min)
     keep = lambda new, old: jnp.where(live, new, old)  # noqa: E731  freeze after a fall
     return Tally(
@@ -237,7 +276,10 @@ def update(tally: Tally, ctx: Context, obs: Observation, info: StepInfo, q, t, d
         fall_time=jnp.where(live & fell_now, t, tally.fall_time),
         fall_cause=jnp.where(live & fell_now, jnp.sum(causes * 2 ** jnp.arange(len(FALL_CAUSES)), dtype=jnp.int32),
                              tally.fall_cause),
-        unsettled_until=keep(jnp.where(error > com_tolerance, t, tally.unsettled_until), tally.unsettled_until),
+        unsettled_until=keep(jnp.where(error > tol.com_tolerance, t, tally.unsettled_until), tally.unsettled_until),
+        restless_until=keep(jnp.where(restless, t, tally.restless_until), tally.restless_until),
+        time=jnp.asarray(t, tally.time.dtype),
+        min_leg_distance=keep(jnp.minimum(tally.min_leg_distance, obs.leg_gap), tally.min_leg_distance),
         slack_until=keep(jnp.where(jnp.max(jnp.abs(info.slack[:2])) > SLACK_TOLERANCE, t, tally.slack_until),
                          tally.slack_until),
         min_fri_margin=keep(jnp.minimum(tally.min_fri_margin, fri.margin(info.fri, ctx.polygon)), tally.min_fri_margin),
@@ -262,20 +304,36 @@ def fall_cause_names(code: int) -> str:
     return "+".join(name for k, name in enumerate(FALL_CAUSES) if int(code) >> k & 1)
 
 
-def metrics(tally: Tally, velocity_tolerance, com_tolerance, dt) -> dict:
-    success = (~tally.fell) & (tally.com_error < com_tolerance) & (tally.com_speed < velocity_tolerance)
+def outcome(tally: Tally, tol: Tolerances):
+    """() int32 index into OUTCOMES (see there)."""
+    quiet = tally.restless_until <= jnp.maximum(tally.time - tol.quiet_window, 0.0)  # (len(QUIET),) bool
+    broke = jnp.stack([tally.fell, ~jnp.all(quiet[:4]), ~jnp.all(quiet[4:]),
+                       tally.min_leg_distance < -tol.penetration_tolerance,
+                       (tally.max_foot_slip >= tol.slip_tolerance) | (tally.max_foot_yaw >= tol.turn_tolerance)])
+    return jnp.where(jnp.any(broke), 1 + jnp.argmax(broke), 0).astype(jnp.int32)
+
+
+def outcome_name(code: int, fall_cause: int) -> str:
+    """'recovered', 'fell:trunk_low+foot_rolled', 'posture', ... for the metrics outcome and fall_cause."""
+    name = OUTCOMES[int(code)]
+    return f"{name}:{fall_cause_names(fall_cause)}" if name == "fell" else name
+
+
+def metrics(tally: Tally, tol: Tolerances, dt) -> dict:
+    code = outcome(tally, tol)
+    success = code == OUTCOMES.index("recovered")
     return dict(
-        success=success, fell=tally.fell, fall_time=tally.fall_time, fall_cause=tally.fall_cause,
+        success=success, outcome=code, fell=tally.fell, fall_time=tally.fall_time, fall_cause=tally.fall_cause,
         settle_time=jnp.where(success, tally.unsettled_until + dt, jnp.nan),
         slack_time=jnp.where(tally.fell, jnp.nan, tally.slack_until),
         min_fri_margin=tally.min_fri_margin, min_model_fz=tally.min_model_fz,
         qp_unsolved=tally.qp_unsolved, min_cop_margin=tally.min_cop_margin,
         slack_integral=tally.slack_integral, torque_integral=tally.torque_integral,
         max_joint_use=tally.max_joint_use, max_foot_slip=tally.max_foot_slip, max_foot_yaw=tally.max_foot_yaw,
-        final_com_error=tally.com_error,
+        min_leg_distance=tally.min_leg_distance, final_com_error=tally.com_error,
     )
 
 
-METRICS = ("success", "fell", "fall_time", "fall_cause", "settle_time", "slack_time", "min_fri_margin", "min_model_fz",
-           "qp_unsolved", "min_cop_margin", "slack_integral", "torque_integral", "max_joint_use", "max_foot_slip",
-           "max_foot_yaw", "final_com_error")
+METRICS = ("success", "outcome", "fell", "fall_time", "fall_cause", "settle_time", "slack_time", "min_fri_margin",
+           "min_model_fz", "qp_unsolved", "min_cop_margin", "slack_integral", "torque_integral", "max_joint_use",
+           "max_foot_slip", "max_foot_yaw", "min_leg_distance", "final_com_error")

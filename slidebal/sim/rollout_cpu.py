@@ -42,6 +42,7 @@ class EpisodeFunctions(NamedTuple):
     anchored: Callable  # (context, qpos) -> the context at the stance foot's current pose
     prepare: Callable
     finish: Callable
+    observe: Callable  # (observe.Fields, observe.Ids) -> episode.Observation
     update: Callable
     elastic: Callable  # QP -> the JAX solver's elastic-mode solution
 
@@ -60,7 +61,8 @@ def episode_functions(p: BipedParams) -> EpisodeFunctions:
         anchored=jax.jit(episode.anchored),
         prepare=jax.jit(episode.prepare),
         finish=jax.jit(episode.finish),
-        update=jax.jit(episode.update, static_argnums=(7,)),
+        observe=jax.jit(observe.observation, static_argnums=(1,)),
+        update=jax.jit(episode.update, static_argnums=(8,)),
         elastic=jax.jit(lambda qp: solve_qp(*qp, **episode.QP_OPTIONS)),
     )
 
@@ -90,7 +92,7 @@ def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), 
         mujoco.mj_forward(m, d)
         ids = observe.Ids.of(m)
         state = episode.sliding.initial_state(ctx.q0)
-        tally = episode.start_tally(ctx, observe.observation(d, ids))
+        tally = episode.start_tally(ctx, fn.observe(observe.fields(d), ids))
         dt = settings.sim_dt * settings.control_every
         n_control = int(round(settings.duration / dt))
         per_trace = max(1, settings.trace_every // settings.control_every)
@@ -107,15 +109,15 @@ def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), 
             d.ctrl[:] = np.asarray(tau)
             for _ in range(settings.control_every):
                 mujoco.mj_step(m, d)
-            obs = observe.observation(d, ids)
-            tally = fn.update(tally, ctx, obs, info, q, (k + 1) * dt, dt, settings.com_tolerance)
+            obs = fn.observe(observe.fields(d), ids)
+            tally = fn.update(tally, ctx, obs, info, q, qdot, (k + 1) * dt, dt, episode.Tolerances.of(settings))
             if keep_trace and (k + 1) % per_trace == 0:
                 samples.append(Trace(t=(k + 1) * dt, qpos=d.qpos.copy(), com=obs.com, cop=obs.cop, fri=info.fri,
                                      fz=info.fz, yddot_des=info.yddot_des, ycont=info.ycont, slack=info.slack,
                                      y=pr.out.y, tau=info.tau))
             if bool(tally.fell) and not keep_trace:
                 break  # metrics are frozen after a fall
-        result = episode.metrics(tally, settings.velocity_tolerance, settings.com_tolerance, dt)
+        result = episode.metrics(tally, episode.Tolerances.of(settings), dt)
         metrics = {k: np.asarray(v).item() for k, v in result.items()}
         trace = Trace(*(np.stack([np.asarray(getattr(s, f)) for s in samples]) for f in Trace._fields)) if samples else None
         return metrics, trace

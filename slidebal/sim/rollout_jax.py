@@ -106,8 +106,8 @@ def _control_step(mx, ids: observe.Ids, ctx, carry: Carry, t, dt, settings: Sett
     tau, state, info = episode.finish(here, pr, qp, sol.x, sol.converged, carry.state, q, qdot, dt)
     for _ in range(settings.control_every):
         d = plant.step(mx, d, tau.astype(d.ctrl.dtype))
-    obs = observe.observation(d, ids)
-    tally = episode.update(carry.tally, ctx, obs, info, q, t, dt, settings.com_tolerance)
+    obs = observe.observation(observe.fields(d), ids)
+    tally = episode.update(carry.tally, ctx, obs, info, q, qdot, t, dt, episode.Tolerances.of(settings))
     start = jax.tree.map(lambda v: jnp.where(jnp.all(jnp.isfinite(v)), v, 0.0), (sol.x, sol.z))  # NaN: from zeros
     return Carry(d, state, tally, start), (info, pr.out.y, obs)
 
@@ -133,7 +133,7 @@ def _program(settings: Settings, p: BipedParams, keep_trace: bool):
 
     def one(ctx):
         d0 = initial_data(mx, m, ctx.q0, ctx.cop0, p)
-        obs0 = observe.observation(d0, ids)
+        obs0 = observe.observation(observe.fields(d0), ids)
         carry = Carry(d0, episode.sliding.initial_state(ctx.q0), episode.start_tally(ctx, obs0), _zero_start(ctx, d0))
 
         def inner(carry, k):
@@ -149,7 +149,7 @@ def _program(settings: Settings, p: BipedParams, keep_trace: bool):
             return carry, (sample if keep_trace else None)
 
         carry, trace = jax.lax.scan(outer, carry, jnp.arange(n_trace) * per_trace)
-        return episode.metrics(carry.tally, settings.velocity_tolerance, settings.com_tolerance, dt), trace
+        return episode.metrics(carry.tally, episode.Tolerances.of(settings), dt), trace
 
     def run(cells):
         ctx = episode.context(cells, p, base, dtype)

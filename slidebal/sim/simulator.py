@@ -38,9 +38,15 @@ class BipedSimulator:
         if self.backend == "cpu":
             from slidebal.sim import rollout_cpu
 
-            return rollout_cpu.rollout(cells, settings)
+            return _named(rollout_cpu.rollout(cells, settings))
         from slidebal.devices import shard
         from slidebal.sim import rollout_jax
 
         metrics, _ = rollout_jax.rollout(shard(dict(cells)), settings)
-        return {k: np.asarray(v) for k, v in jax.device_get(metrics).items()}
+        return _named({k: np.asarray(v) for k, v in jax.device_get(metrics).items()})
+
+
+def _named(metrics: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """metrics with the outcome codes as their names ('recovered', 'fell:foot_rolled', ...)."""
+    names = [episode.outcome_name(c, f) for c, f in zip(metrics["outcome"], metrics["fall_cause"])]
+    return metrics | {"outcome": np.array(names, dtype=object)}
