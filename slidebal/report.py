@@ -4,6 +4,8 @@ config.resolved.json if present): PNG figures and a one-page report.html.
 - basin.png: success rate over dx x dy, one panel per controller, the support polygon drawn on,
   with each panel's basin area [m^2] (success rate x cell area, summed) and the sliding/static ratio;
 - settle_time.png: mean settle time of the successful cells over dx x dy, same panels;
+- outcome.png (cells with an outcome column): each dx x dy cell's most frequent outcome (recovered,
+  fell, unsettled, posture, legs_collided, foot_slipped; a fall's cause left out), same panels;
 - success_vs_<parameter>.png: success rate against each other varied parameter with >= 3 values
   (e.g. mass_error), one line per combination of the varied parameters with few values
   (controller, sliding on/off); the map and curves average over whatever else varies;
@@ -18,6 +20,7 @@ import html
 import json
 import pathlib
 
+import matplotlib.colors
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
@@ -169,6 +172,32 @@ def _map_figure(cells: pd.DataFrame, metric: str, title: str, units: dict, color
     return figure
 
 
+OUTCOME = "outcome"
+OUTCOME_COLORS = {"recovered": "#2ca02c", "fell": "#7f7f7f", "unsettled": "#ff7f0e", "posture": "#9467bd",
+                  "legs_collided": "#d62728", "foot_slipped": "#1f77b4"}  # the simulator's outcomes, a colour each
+
+
+def _outcome_figure(cells: pd.DataFrame, units: dict) -> Figure:
+    kinds = list(OUTCOME_COLORS) + sorted(set(cells[OUTCOME].str.split(":").str[0]) - set(OUTCOME_COLORS))
+    code = cells[OUTCOME].str.split(":").str[0].map({k: i for i, k in enumerate(kinds)})
+    panels = _panels(cells.assign(**{OUTCOME: code}))
+    figure = Figure(figsize=(4.2 * len(panels) + 1.8, 4), layout="constrained")
+    axes = figure.subplots(1, len(panels), squeeze=False)[0]
+    colors = [OUTCOME_COLORS.get(k, "#bcbd22") for k in kinds]
+    cmap = matplotlib.colors.ListedColormap(colors)
+    x_min, x_max, y_min, y_max = support_polygon()
+    for ax, (name, group) in zip(axes, panels):
+        table = group.groupby(list(MAP))[OUTCOME].agg(lambda v: v.mode().iloc[0]).unstack(MAP[0])
+        xs, ys = table.columns.to_numpy(float), table.index.to_numpy(float)
+        ax.pcolormesh(_edges(xs), _edges(ys), table.to_numpy(float), cmap=cmap, vmin=-0.5, vmax=len(kinds) - 0.5)
+        ax.add_patch(Rectangle((x_min, y_min), x_max - x_min, y_max - y_min, fill=False, ec="white", lw=1.5, ls="--"))
+        ax.set(title=name, xlabel=_label(MAP[0], units), ylabel=_label(MAP[1], units), aspect="equal")
+    handles = [Rectangle((0, 0), 1, 1, color=c) for c in colors]
+    figure.legend(handles, kinds, loc="outside right upper", title="outcome")
+    figure.suptitle("outcome of each cell (most frequent where several share a displacement)")
+    return figure
+
+
 def _curve_figures(cells: pd.DataFrame, names: list[str], units: dict) -> dict[str, Figure]:
     """success_vs_<p>.png for each varied parameter p but dx, dy with >= 3 values."""
     figures = {}
@@ -204,6 +233,9 @@ def summary(cells: pd.DataFrame, has_map: bool) -> pd.DataFrame:
     )
     if has_map and CASE not in cells:
         table["basin area [m^2]"] = pd.Series(basin_areas(cells))
+    if OUTCOME in cells:
+        table["outcomes"] = grouped[OUTCOME].agg(
+            lambda v: ", ".join(f"{k} {n}" for k, n in v.str.split(":").str[0].value_counts().items()))
     return table
 
 
@@ -233,6 +265,8 @@ def build_report(folder: pathlib.Path) -> pathlib.Path:
             "settle time [s]",
             settled["settle_time"].max() if len(settled) else None,
         )
+        if OUTCOME in cells:
+            figures["outcome.png"] = _outcome_figure(cells, units)
         areas = basin_areas(cells)
         if all(name in areas for name in RATIO) and areas[RATIO[1]] > 0:
             notes.append(f"basin area ratio {RATIO[0]}/{RATIO[1]}: {areas[RATIO[0]] / areas[RATIO[1]]:.2f}")

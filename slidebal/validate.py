@@ -41,7 +41,10 @@ QP_CELL = dict(dx=0.1, dy=0.04)  # [m] a disturbance that makes the QP work
 QP_STEPS = (10, 25)  # plant steps into the episode after which QPs are taken (besides the initial posture)
 EPISODE_CASES = ((0.0, 0.07), (0.23, 0.0), (0.2, 0.06))  # [m] the paper's lateral, forward, combined (sweeps/paper.toml)
 PLANT_STEPS = 300
-PLANT_CELLS = ((0.0, 0.0), (0.05, 0.01))  # [m] (dx, dy) of the rigid-lean postures the plant check starts from
+# (dx [m], dy [m], crossing [rad]) of the rigid-lean postures the plant check starts from; crossing
+# turns the swing hip in by that much more: at 0.1 rad the swing foot sinks 4 mm into the stance
+# shank, so the legs' contact is in the check from its first step.
+PLANT_CELLS = ((0.0, 0.0, 0.0), (0.05, 0.01, 0.0), (0.0, 0.0, 0.1))
 PLANT_TOLERANCE_MM = {"float32": 1.0, "float64": 1e-3}  # [mm] max body-position deviation over PLANT_STEPS
 N_RANDOM_STATES = 5
 
@@ -161,14 +164,16 @@ def check_episode(duration: float) -> Check:
                  f"{duration} s episodes; " + "; ".join(details))
 
 
-def plant_start(dx: float, dy: float):
+def plant_start(dx: float, dy: float, crossing: float = 0.0):
     """(qpos (19,), ctrl (12,)) float64: the rigid-lean posture of (dx, dy) [m] at rest on the floor,
-    and the controller model's gravity torques there [N m], held constant: open loop, the body
-    tips over its foot, a motion with the contacts loaded and shifting, over hundreds of steps."""
+    the swing hip turned in by crossing [rad] more, and the controller model's gravity torques there
+    [N m], held constant: open loop, the body tips over its foot, a motion with the contacts loaded
+    and shifting, over hundreds of steps."""
     cm = model.controller_model()
     with jax.enable_x64(True):
         chain = kinematics.chain_from_model(cm, jnp.float64)
-        q = np.asarray(jax.jit(posture.displaced)(chain, jax.jit(posture.nominal)(chain), dx, dy))
+        q = np.array(jax.jit(posture.displaced)(chain, jax.jit(posture.nominal)(chain), dx, dy))
+        q[[j.name for j in JOINTS].index("swing_hip_adduction")] += crossing
         qpos = np.asarray(plant.initial_qpos(jnp.asarray(q)))
     _, dyn = capi.evaluate(cm, mujoco.MjData(cm), q, np.zeros(len(q)))
     return qpos, np.asarray(dyn.gravity)
@@ -231,7 +236,7 @@ def loaded_steps(c_forces, p: BipedParams = BipedParams()) -> int:
 def check_plant(dtype: str, cells=PLANT_CELLS, n: int = PLANT_STEPS) -> Check:
     """MJX vs C MuJoCo: the largest body-position gap [mm] from each cell's posture, over the steps
     while the stance foot carries the body (at most n)."""
-    starts = [plant_start(dx, dy) for dx, dy in cells]
+    starts = [plant_start(*c) for c in cells]
     qpos, ctrl = (np.stack(a) for a in zip(*starts))
     with jax.enable_x64(dtype == "float64"):
         mjx_qs, mjx_forces, seconds = mjx_plant_run(qpos, ctrl, getattr(jnp, dtype), n)
@@ -246,7 +251,7 @@ def check_plant(dtype: str, cells=PLANT_CELLS, n: int = PLANT_STEPS) -> Check:
         windows.append(w)
     worst = float(max(gaps))
     return Check("plant", worst, PLANT_TOLERANCE_MM[dtype], "mm", worst <= PLANT_TOLERANCE_MM[dtype],
-                 f"{dtype}, from (dx, dy) = {list(cells)} over {windows} steps (foot loaded; at most {n}); "
+                 f"{dtype}, from (dx, dy, crossing) = {list(cells)} over {windows} steps (foot loaded; at most {n}); "
                  f"the bodies moved {', '.join(f'{v:.0f}' for v in moved)} mm; compiled in {seconds:.0f} s on {jax.default_backend()}")
 
 

@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from slidebal import fri, kinematics, model, plant, posture, validate
+from slidebal import fri, kinematics, legs, model, plant, posture, validate
 
 pytestmark = pytest.mark.mjx
 
@@ -53,10 +53,30 @@ def check_tracks_c(mjx_qs, mjx_forces, c_qs, c_forces, tol_m, standing):
     print(f"MJX vs C: steps where the normal force differs by > 20% of the weight: {jumps.tolist()}")
 
 
+def _leg_gaps(qs):
+    """(n,) [m] the least leg gap (MuJoCo's geom distances) of plant qpos rows (n, 19)."""
+    m = model.plant_model()
+    d, ids = mujoco.MjData(m), legs.geom_ids(m)
+    out = []
+    for q in qs:
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        out.append(min(mujoco.mj_geomDistance(m, d, ids[a], ids[b], 10.0, None) for a, b in model.LEG_PAIRS))
+    return np.array(out)
+
+
 def test_float32_scan_tracks_c_mujoco(starts):
     qs, forces = mjx_runs(starts, jnp.float32)
     for k, (_, _, (c_qs, c_forces)) in enumerate(starts):
         check_tracks_c(qs[k], forces[k], c_qs, c_forces, 1e-3 * validate.PLANT_TOLERANCE_MM["float32"], standing=k == 0)
+    # the crossed start: the swing foot sinks into the stance shank, and in MJX as in C the legs'
+    # contact pushes them apart within 40 steps (0.08 s)
+    crossed = [k for k, c in enumerate(validate.PLANT_CELLS) if c[2] > 0]
+    assert crossed
+    for k in crossed:
+        for run in (qs[k], starts[k][2][0]):
+            gaps = _leg_gaps(run[[0, 40]])
+            assert gaps[0] < -0.002 and gaps[1] > 0.0, gaps
 
 
 @pytest.mark.skipif(os.environ.get("SLIDEBAL_TEST_MJX_X64") != "1", reason="set SLIDEBAL_TEST_MJX_X64=1 (compiles a second program)")

@@ -158,8 +158,10 @@ class StepInfo(NamedTuple):
 def finish(ctx: Context, pr: Problem, qp, qddot, solved, state: sliding.SlidingState, q, qdot, dt):
     """solved: () bool, whether the QP solver reported qddot solved."""
     cmd, next_state = sliding.finish(pr, qp, qddot, state, q, qdot, ctx.sliding, dt)
+    # The static controller's ankle clip keeps its static CoP in the sliding QP's shrunk polygon: the
+    # same margin from the sole's edges for both controllers.
     tau_static = static_jacobian.torques(pr.out, pr.dyn, ctx.chain.mass, ctx.y_set, ctx.static,
-                                         ctx.polygon, ctx.sliding.limits.torque)
+                                         ctx.sliding.limits.polygon, ctx.sliding.limits.torque)
     tau = jnp.where(ctx.use_static, tau_static, cmd.tau_plant)
     tau_model = jnp.where(ctx.use_static, tau_static, cmd.tau)
     qddot_model = unrolled.solve_spd(pr.dyn.H, tau_model - pr.dyn.bias)  # the model's prediction
