@@ -21,15 +21,14 @@ result: the exit code is 0 once the episodes completed.
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
 import dataclasses
-import multiprocessing
 import pathlib
 
 import numpy as np
 import pandas as pd
 
 import slidebal
+import slidebal.workers
 from slidebal import config, figures
 from slidebal.config import parse_assignment
 from slidebal.errors import InputError
@@ -181,7 +180,7 @@ def simulate(cases: list[Case]) -> list[list[tuple[dict, dict]]]:
             results = [_episode_cpu(jobs[0])]
         else:
             workers = min(len(jobs), worker_count())
-            with concurrent.futures.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            with slidebal.workers.pool(workers) as pool:
                 results = list(pool.map(_episode_cpu, jobs))
         episodes = [(metrics, trace._asdict()) for metrics, trace in results]
     else:

@@ -13,7 +13,6 @@ import concurrent.futures
 import concurrent.futures.process
 import dataclasses
 import functools
-import multiprocessing
 import os
 from typing import Callable, NamedTuple
 
@@ -22,6 +21,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+import slidebal.workers
 from slidebal import capi, kinematics, model, plant
 from slidebal.params import BipedParams
 from slidebal.plant import controller_joints
@@ -142,8 +142,7 @@ def _pool(workers: int) -> concurrent.futures.ProcessPoolExecutor:
     per batch cost ~9 s on the 2-core machine (each worker imports jax and MuJoCo and jits the
     controller again), a kept one's workers stay warm."""
     if workers not in _pools:
-        _pools[workers] = concurrent.futures.ProcessPoolExecutor(
-            workers, mp_context=multiprocessing.get_context("spawn"))
+        _pools[workers] = slidebal.workers.pool(workers)
     return _pools[workers]
 
 
