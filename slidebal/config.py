@@ -183,7 +183,16 @@ def _settings_fields() -> dict[str, Any]:
     return fields
 
 
-SettingsTable = pydantic.create_model("SettingsTable", __config__=_STRICT, **_settings_fields())
+class _SettingsBase(BaseModel):
+    model_config = _STRICT
+
+    @pydantic.model_validator(mode="after")
+    def _one_control_step(self) -> BaseModel:
+        Settings(**self.model_dump()).check()
+        return self
+
+
+SettingsTable = pydantic.create_model("SettingsTable", __base__=_SettingsBase, **_settings_fields())
 
 
 class SweepConfig(BaseModel):

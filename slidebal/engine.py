@@ -46,8 +46,9 @@ class Plan:
 
     @property
     def steps_per_cell(self) -> int:
-        s = self.config.settings
-        return round(s.duration / s.sim_dt)
+        """Plant steps an episode simulates."""
+        s = self.config.simulator_settings()
+        return s.control_steps * s.control_every
 
 
 def plan(config: str | pathlib.Path | Mapping, overrides: Mapping[str, Any] = {}) -> Plan:
@@ -224,7 +225,7 @@ def _readable(seconds: float) -> str:
 
 def describe(plan: Plan) -> str:
     """The --dry-run report: cells, batches, devices and a time estimate."""
-    cfg, n_todo = plan.config, len(plan.todo)
+    cfg, n_todo, s = plan.config, len(plan.todo), plan.config.settings
     n_batches = grid.round_up(n_todo, plan.batch_size) // plan.batch_size
     axes = ", ".join(f"{name} x{len(values)}" for name, values in cfg.axes().items()) or "none"
     crossed = ""  # what the grid is crossed with: cases, sampled settings
@@ -246,7 +247,8 @@ def describe(plan: Plan) -> str:
             f"cells: {len(plan.cells)} = {crossed}grid {axes}; {len(plan.cells) - n_todo} already stored, {n_todo} to run",
             f"batches: {n_batches} of {plan.batch_size} cells ({n_batches * plan.batch_size - n_todo} padding rows)",
             f"devices: {', '.join(devices.describe())}",
-            f"steps: {plan.steps_per_cell} per cell ({cfg.settings.duration} s at {cfg.settings.sim_dt} s)",
+            f"steps: {plan.steps_per_cell} plant steps per cell ({cfg.settings.duration} s: "
+            f"{plan.steps_per_cell // s.control_every} control steps of {s.control_every} at {s.sim_dt} s)",
             f"time estimate: {estimate}",
             table,
         ]

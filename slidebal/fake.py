@@ -74,7 +74,7 @@ def simulate(p: dict[str, jax.Array], settings: Settings) -> dict[str, jax.Array
     dtype = jnp.dtype(settings.dtype)
     p = {name: v if name == "controller" else v.astype(dtype) for name, v in p.items()}
     dt = settings.sim_dt
-    n_control = round(settings.duration / (dt * settings.control_every))
+    n_control = settings.control_steps
     pos = jnp.stack([p["dx"], p["dy"]], axis=1)  # (B, 2) [m]
     nan = jnp.full(pos.shape[:1], jnp.nan, dtype)
 

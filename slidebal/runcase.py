@@ -152,6 +152,10 @@ def plan(args: argparse.Namespace) -> tuple[list[Case], pathlib.Path]:
     controllers = tuple(dict.fromkeys(args.controller))  # in order, once each
     overrides, backend = parse_overrides(args.set), resolve_backend(args.backend)
     settings = dataclasses.replace(cfg.simulator_settings(), duration=duration, trace_every=TRACE_EVERY)
+    try:
+        settings.check()
+    except ValueError as e:
+        raise InputError(f"--duration {duration}: {e}") from None
     cases = [Case(label, checked("dx", dx, f"--dx {dx}"), checked("dy", dy, f"--dy {dy}"), controllers,
                   fixed_parameters(cfg) | own | overrides, backend, settings) for label, dx, dy, own in places]
     name = "paper" if args.case is not None and "all" in args.case else "_".join(c.label for c in cases)

@@ -61,6 +61,22 @@ class Settings:
     qp_solver: str = "fixed"
     seed: int = 0
 
+    @property
+    def control_steps(self) -> int:
+        """Control steps an episode simulates, each of control_every plant steps."""
+        return round(self.duration / (self.sim_dt * self.control_every))
+
+    def check(self) -> None:
+        """Raise ValueError (naming the keys and the fix) unless an episode simulates at least one
+        control step: else nothing would run, yet its metrics would read as a balanced episode."""
+        if self.sim_dt > self.duration:
+            raise ValueError(f"sim_dt ({self.sim_dt:g} s) is longer than duration ({self.duration:g} s), so an "
+                             "episode would simulate nothing; make sim_dt shorter or duration longer")
+        if self.sim_dt * self.control_every > self.duration:
+            raise ValueError(f"control_every x sim_dt ({self.control_every} x {self.sim_dt:g} s) is longer than "
+                             f"duration ({self.duration:g} s), so an episode would simulate no control step; "
+                             "make control_every smaller or duration longer")
+
 
 # The values a string field of Settings may take.
 SETTING_CHOICES = {"dtype": ("float32", "float64"), "qp_solver": ("fixed", "pallas")}

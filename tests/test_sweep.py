@@ -195,3 +195,13 @@ def test_the_cpu_backend_keeps_its_calls_small_and_jax_takes_the_configs_batch(t
     monkeypatch.setattr(rollout_cpu, "worker_count", lambda: 3)
     planned = sweep.plan(BASIN, {"out": str(tmp_path / "out"), "backend": backend})
     assert planned.batch_size == (12 if backend == "cpu" else 3362)
+
+
+def test_the_dry_run_counts_the_steps_that_run(fake_sweep, tmp_path):
+    """0.5 s at 2 ms a plant step and 200 a control step: one control step of 200 plant steps runs
+    (0.4 s), not 250."""
+    planned = sweep.plan(fake_sweep, {"out": str(tmp_path / "out"), "settings.sim_dt": 0.002,
+                                      "settings.control_every": 200, "settings.duration": 0.5})
+    settings = planned.config.simulator_settings()
+    assert settings.control_steps == 1 and planned.steps_per_cell == 200
+    assert "steps: 200 plant steps per cell (0.5 s: 1 control steps of 200 at 0.002 s)" in sweep.describe(planned)

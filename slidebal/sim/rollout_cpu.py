@@ -92,7 +92,7 @@ def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), 
         state = episode.sliding.initial_state(ctx.q0)
         tally = episode.start_tally(ctx, observe.observation(d, ids))
         dt = settings.sim_dt * settings.control_every
-        n_control = int(round(settings.duration / dt))
+        n_control = settings.control_steps
         per_trace = max(1, settings.trace_every // settings.control_every)
         samples = []
         for k in range(n_control):

@@ -127,7 +127,7 @@ def _program(settings: Settings, p: BipedParams, keep_trace: bool):
     ids = observe.Ids.of(m)
     base = kinematics.chain_from_model(model.controller_model(p), dtype)
     dt = settings.sim_dt * settings.control_every
-    n_control = int(round(settings.duration / dt))
+    n_control = settings.control_steps
     per_trace = max(1, settings.trace_every // settings.control_every)
     n_trace = n_control // per_trace
 
