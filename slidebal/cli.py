@@ -46,7 +46,7 @@ def _overrides(args: argparse.Namespace) -> dict:
 def _sweep(args: argparse.Namespace) -> int:
     from slidebal.engine import describe, execute, plan
 
-    planned = plan(args.config, _overrides(args))
+    planned = plan(args.config, _overrides(args), restart=args.restart, repair=args.repair)
     if args.dry_run:
         print(describe(planned))
         return 0
@@ -131,6 +131,8 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument("--backend", choices=BACKENDS, help="simulator backend (default: the config's)")
     add_set(sweep)
     sweep.add_argument("--dry-run", action="store_true", help="print cells, batches, devices and a time estimate; write nothing")
+    sweep.add_argument("--restart", action="store_true", help="delete the cells stored in the output folder first and run them all")
+    sweep.add_argument("--repair", action="store_true", help="move damaged part files to DIR/damaged/ first; their cells run again")
     sweep.add_argument("--ray", metavar="ADDRESS", help="run batches on a Ray cluster ('auto', 'ray://host:10001', or 'local')")
     sweep.set_defaults(handler=_sweep)
 
@@ -196,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"slidebal: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        resume = "; run the same command again to resume" if args.command == "sweep" else ""
+        resume = "; run the same command (without --restart) again to resume" if args.command == "sweep" else ""
         print(f"slidebal {args.command}: interrupted{resume}", file=sys.stderr)
         return 1
     except Exception:

@@ -81,9 +81,12 @@ class Range(BaseModel):
                 )
         return self
 
+    def count(self) -> int:
+        """How many values, counted without building them."""
+        return self.num if self.num is not None else round((self.stop - self.start) / self.step) + 1
+
     def values(self) -> list[float]:
-        num = self.num if self.num is not None else round((self.stop - self.start) / self.step) + 1
-        return [float(v) for v in np.round(np.linspace(self.start, self.stop, num), DECIMALS)]
+        return [float(v) for v in np.round(np.linspace(self.start, self.stop, self.count()), DECIMALS)]
 
 
 def _axis_kind(value: Any) -> str:
@@ -195,6 +198,15 @@ class _SettingsBase(BaseModel):
 SettingsTable = pydantic.create_model("SettingsTable", __base__=_SettingsBase, **_settings_fields())
 
 
+class Limits(BaseModel):
+    """How large a sweep may be (slidebal.limits checks these from counts, before building anything)."""
+
+    model_config = _STRICT
+    cells: int = Field(default=1_000_000, ge=1)  # cells of the sweep (cell ids stay distinct far beyond)
+    steps_per_cell: int = Field(default=1_000_000, ge=1)  # plant steps of one episode (2000 s at 2 ms)
+    hours: float = Field(default=24.0, gt=0)  # [h] estimated time to run, where this machine has measured a rate
+
+
 class SweepConfig(BaseModel):
     """A whole sweep: what varies (grid, case) and what is fixed (everything else)."""
 
@@ -208,6 +220,7 @@ class SweepConfig(BaseModel):
     grid: dict[str, Axis] = Field(default_factory=dict)
     case: list[Case] = Field(default_factory=list)
     sample: Sample | None = None
+    limits: Limits = Field(default_factory=Limits)
 
     # Where each value came from, for error messages: the file, and the keys set by overrides.
     _source: str = pydantic.PrivateAttr("<config>")
@@ -231,6 +244,14 @@ class SweepConfig(BaseModel):
     def axes(self) -> dict[str, list]:
         """Varied parameter name -> its values, in config order."""
         return {name: axis.values() if isinstance(axis, Range) else list(axis) for name, axis in self.grid.items()}
+
+    def sizes(self) -> dict[str, int]:
+        """Varied parameter name -> its number of values, in config order, counted without building them."""
+        return {name: axis.count() if isinstance(axis, Range) else len(axis) for name, axis in self.grid.items()}
+
+    def cell_count(self) -> int:
+        """Cells of the sweep: cases x sampled settings x the grid's product, counted without building them."""
+        return max(1, len(self.case)) * (self.sample.count if self.sample else 1) * math.prod(self.sizes().values())
 
     def fail(self, key: str, problem: str) -> InputError:
         return _fail(self._source, self._overridden, key, problem)
@@ -345,7 +366,7 @@ def _explain(error: Mapping, key: str) -> str:
 
 def _known_keys(key: str) -> list[str]:
     parent = key.rsplit(".", 1)[0] if "." in key else ""
-    model = {"": SweepConfig, "settings": SettingsTable}.get(parent, Span if parent.startswith("sample.") else Range)
+    model = {"": SweepConfig, "settings": SettingsTable, "limits": Limits}.get(parent, Span if parent.startswith("sample.") else Range)
     return list(model.model_fields)
 
 

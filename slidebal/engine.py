@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.metadata
+import json
 import pathlib
 import statistics
 import subprocess
@@ -20,11 +21,11 @@ import numpy as np
 import pandas as pd
 
 import slidebal
-from slidebal import devices, grid, plants, progress
+from slidebal import devices, grid, limits, plants, progress
 from slidebal.config import SweepConfig, check, load
 from slidebal.errors import InputError
 from slidebal.simulator import CORE_METRICS, Settings, Simulator
-from slidebal.store import ResultStore, check_writable
+from slidebal.store import DAMAGED, ResultStore, check_writable, origin_text
 
 VERSIONS = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy", "qpsolvers", "clarabel")
 
@@ -40,20 +41,36 @@ class Plan:
     simulator: Simulator
     backend: str  # resolved: jax | cpu
     cells: pd.DataFrame  # every cell of the sweep (grid.expand's columns)
-    todo: pd.DataFrame  # the cells not stored yet
+    todo: pd.DataFrame  # the cells not stored yet (execute decides again under the folder's lock)
     batch_size: int  # config.batch_size, at most simulator.max_batch, rounded up to a multiple of the local device count
     store: ResultStore
+    restart: bool = False  # delete the stored cells first
+    repair: bool = False  # move damaged parts aside first
 
     @property
     def steps_per_cell(self) -> int:
         """Plant steps an episode simulates."""
-        s = self.config.simulator_settings()
-        return s.control_steps * s.control_every
+        return self.config.simulator_settings().plant_steps
+
+    @property
+    def origin(self) -> str:
+        """store.origin_text of what determines this sweep's rows besides the cells' parameters."""
+        settings = self.config.settings.model_dump(mode="json")
+        return origin_text({"plant": self.config.plant, "backend": self.backend, "settings": settings,
+                            "slidebal": slidebal.__version__})
+
+    @property
+    def estimate_s(self) -> float | None:
+        """Seconds the cells to run would take on this machine, from its earlier runs (None: none yet)."""
+        return progress.estimate(progress.machine_key(self.config.plant, self.backend), len(self.todo) * self.steps_per_cell)
 
 
-def plan(config: str | pathlib.Path | Mapping, overrides: Mapping[str, Any] = {}) -> Plan:
-    """Validate a config and its output folder; raises InputError on bad input, writes nothing."""
+def plan(config: str | pathlib.Path | Mapping, overrides: Mapping[str, Any] = {}, restart: bool = False,
+         repair: bool = False) -> Plan:
+    """Validate a config and its output folder; raises InputError on bad input, writes nothing.
+    restart: the stored cells are deleted before the run; repair: damaged parts are moved aside."""
     cfg = load(config, overrides)
+    limits.check_size(cfg)
     simulator = plants.get_simulator(cfg.plant, cfg.backend)
     missing = set(CORE_METRICS) - set(simulator.metrics)
     if missing:
@@ -61,25 +78,47 @@ def plan(config: str | pathlib.Path | Mapping, overrides: Mapping[str, Any] = {}
     check(cfg, simulator.parameters, cfg.plant)
     cells = grid.expand(cfg, simulator.parameters)
     check_writable(cfg.out_dir)
-    store = ResultStore(cfg.out_dir)
-    _check_resumable(cfg, store)
-    todo = cells[~cells["cell_id"].isin(store.stored_ids())]
     batch_size = grid.round_up(min(cfg.batch_size, simulator.max_batch or cfg.batch_size), devices.device_count())
-    return Plan(cfg, simulator, plants.resolve_backend(cfg.backend), cells, todo, batch_size, store)
+    planned = Plan(cfg, simulator, plants.resolve_backend(cfg.backend), cells, cells, batch_size,
+                   ResultStore(cfg.out_dir), restart, repair)
+    reused, _ = ([], []) if restart else _reusable(planned)
+    planned = dataclasses.replace(planned, todo=cells[~cells["cell_id"].isin(reused)])
+    limits.check_time(cfg, planned.estimate_s)
+    return planned
 
 
-def _check_resumable(cfg: SweepConfig, store: ResultStore) -> None:
-    """Stored cells are only reused if they were simulated with the same plant and settings."""
-    previous = store.read_resolved()
-    if previous is None:
-        return
-    now = cfg.model_dump(mode="json", exclude_none=True)
-    for key in ("plant", "settings"):
-        if previous["config"][key] != now[key]:
-            raise InputError(
-                f"{store.folder}: holds cells of another sweep ({key} was {previous['config'][key]}, "
-                f"now {now[key]}); choose another --out folder, or delete {store.folder} to start over"
-            )
+def _reusable(plan: Plan) -> tuple[list[str], list[pathlib.Path]]:
+    """The ids of the stored cells the run reuses, and the damaged parts to set aside (with
+    plan.repair; without it a damaged part is an InputError, as is a part of another origin)."""
+    contents = plan.store.contents()
+    if contents.damaged and not plan.repair:
+        path, problem = next(iter(contents.damaged.items()))
+        others = f" (and {len(contents.damaged) - 1} more parts)" if len(contents.damaged) > 1 else ""
+        raise InputError(f"{path}: damaged, {problem}{others}; rerun with --repair to move damaged parts to "
+                         f"{plan.store.folder / DAMAGED} and run their cells again")
+    now = json.loads(plan.origin)
+    for path, stored in contents.origins.items():
+        if stored is None or stored["hash"] != now["hash"]:
+            raise InputError(f"{plan.store.folder}: holds cells of another sweep ({path.name}: {_difference(stored, now)}); "
+                             f"choose another --out folder, or rerun with --restart to delete its cells and start over")
+    return list(contents.ids), list(contents.damaged)
+
+
+def _difference(stored: dict | None, now: dict) -> str:
+    """How a part's origin record differs from this run's, e.g. 'settings.duration was 1.0, now 2.0'."""
+    if stored is None:
+        return "stored without its origin, by an older slidebal"
+    was, new = _flat(stored["origin"]), _flat(now["origin"])
+    return ", ".join(f"{k} was {was.get(k)}, now {new.get(k)}" for k in sorted(set(was) | set(new))
+                     if was.get(k) != new.get(k)) or "its origin's hash differs"
+
+
+def _flat(origin: dict) -> dict:
+    """{'settings': {'duration': 1.0}, ...} -> {'settings.duration': 1.0, ...}"""
+    flat = {}
+    for key, value in origin.items():
+        flat |= {f"{key}.{k}": v for k, v in value.items()} if isinstance(value, dict) else {key: value}
+    return flat
 
 
 def run_sweep(
@@ -89,10 +128,12 @@ def run_sweep(
     progress_bar: bool = True,
     report: bool = True,
     command: list[str] | None = None,
+    restart: bool = False,
+    repair: bool = False,
     **overrides: Any,
 ) -> pd.DataFrame:
     """Run (or resume) a sweep and return its cells. Overrides are dotted config keys -> values."""
-    return execute(plan(config, overrides), ray_address, progress_bar, report, command)
+    return execute(plan(config, overrides, restart, repair), ray_address, progress_bar, report, command)
 
 
 def execute(
@@ -102,16 +143,23 @@ def execute(
     report: bool = True,
     command: list[str] | None = None,
 ) -> pd.DataFrame:
-    """Run the plan's remaining cells; returns all cells, with df.attrs['timing'] of this run."""
+    """Run the plan's remaining cells; returns all cells, with df.attrs['timing'] of this run.
+    Which cells remain is decided again under the folder's lock: another run may have stored some
+    since `plan`."""
     settings = plan.config.simulator_settings()
-    batches = grid.batches(plan.todo, plan.simulator.parameters, plan.batch_size)
-    if ray_address:
-        from slidebal.ray_backend import run_on_ray
-
-        results = run_on_ray(ray_address, plan.config.plant, plan.config.backend, settings, batches)
-    else:
-        results = run_local(plan.simulator, plan.backend, settings, batches)
     with plan.store.writing() as store:
+        if plan.restart:
+            store.clear()
+        reused, damaged = _reusable(plan)
+        store.set_aside(damaged)
+        plan = dataclasses.replace(plan, todo=plan.cells[~plan.cells["cell_id"].isin(reused)])
+        batches = grid.batches(plan.todo, plan.simulator.parameters, plan.batch_size)
+        if ray_address:
+            from slidebal.ray_backend import run_on_ray
+
+            results = run_on_ray(ray_address, plan.config.plant, plan.config.backend, settings, batches)
+        else:
+            results = run_local(plan.simulator, plan.backend, settings, batches)
         resolved = provenance(plan, command)
         store.write_resolved(resolved)
         stored = _store_all(plan, store, results, progress_bar)
@@ -160,7 +208,7 @@ def _store_all(plan: Plan, store: ResultStore, results: Iterable[Result], progre
     last = time.perf_counter()
     with progress.bar(len(plan.cells), len(plan.cells) - len(plan.todo), plan.config.name, progress_bar) as shown:
         for result in results:
-            store.write_batch(rows(result))
+            store.write_batch(rows(result), plan.origin)
             now = time.perf_counter()
             stored.append((now - last, result[0].choices))
             last = now
@@ -227,13 +275,13 @@ def describe(plan: Plan) -> str:
     """The --dry-run report: cells, batches, devices and a time estimate."""
     cfg, n_todo, s = plan.config, len(plan.todo), plan.config.settings
     n_batches = grid.round_up(n_todo, plan.batch_size) // plan.batch_size
-    axes = ", ".join(f"{name} x{len(values)}" for name, values in cfg.axes().items()) or "none"
+    axes = ", ".join(f"{name} x{n}" for name, n in cfg.sizes().items()) or "none"
     crossed = ""  # what the grid is crossed with: cases, sampled settings
     if cfg.case:
         crossed += f"{len(cfg.case)} cases ({', '.join(c.name for c in cfg.case)}) x "
     if cfg.sample:
         crossed += f"{cfg.sample.count} sampled settings of {', '.join(cfg.sample.spans())} (seed {cfg.sample.seed}) x "
-    seconds = progress.estimate(progress.machine_key(cfg.plant, plan.backend), n_todo * plan.steps_per_cell)
+    seconds = plan.estimate_s
     estimate = (
         f"~{_readable(seconds)} on this machine (from its earlier runs)"
         if seconds is not None

@@ -66,6 +66,11 @@ class Settings:
         """Control steps an episode simulates, each of control_every plant steps."""
         return round(self.duration / (self.sim_dt * self.control_every))
 
+    @property
+    def plant_steps(self) -> int:
+        """Plant steps an episode simulates."""
+        return self.control_steps * self.control_every
+
     def check(self) -> None:
         """Raise ValueError (naming the keys and the fix) unless an episode simulates at least one
         control step: else nothing would run, yet its metrics would read as a balanced episode."""

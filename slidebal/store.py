@@ -1,7 +1,9 @@
 """The result store of one sweep folder: append-only, safe against a kill at any point.
 
 Layout of a sweep folder:
-    parts/part-<hash>.parquet   one file per finished batch (its rows), the only source of truth
+    parts/part-<hash>.parquet   one file per finished batch (its rows), the only source of truth;
+                                its metadata holds the origin of its rows (what determines them)
+    damaged/                    parts set aside by `slidebal sweep --repair`
     cells.parquet, cells.csv    all cells in grid order, rebuilt from parts/ at the end of a run
     config.resolved.json        the resolved config and provenance of the last run
     .lock                       held (flock) while a run writes, so two runs never interleave
@@ -9,11 +11,14 @@ Layout of a sweep folder:
 Every file is written under a temporary name, flushed to disk and atomically renamed, so a reader
 (or a resumed run) sees either the whole file or none of it. A batch's cells are stored exactly
 when its part file exists: resuming skips those ids, so no cell is lost and none is written twice.
+A part's origin (`origin`: plant, backend, settings, slidebal version) is compared with the run's
+before its cells are reused, so no lost or edited file can mix the rows of two sweeps.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import fcntl
 import hashlib
 import json
@@ -23,12 +28,16 @@ import tempfile
 from typing import Callable, Iterator, Sequence
 
 import pandas as pd
+import pyarrow
+import pyarrow.parquet
 
 from slidebal.errors import InputError
 
 PARTS = "parts"
 CELLS = "cells"
 RESOLVED = "config.resolved.json"
+DAMAGED = "damaged"
+ORIGIN = b"slidebal.origin"  # key of a part's metadata: origin_text(...)
 _TEMPORARY = ".tmp-"  # prefix of files not yet renamed into place
 
 
@@ -60,6 +69,22 @@ def check_writable(folder: pathlib.Path) -> None:
         raise InputError(f"{folder}: not writable ({e.strerror}); choose another --out folder") from None
 
 
+def origin_text(origin: dict) -> str:
+    """The canonical text of an origin (what determines a part's rows) and its hash:
+    '{"hash": ..., "origin": {...}}'."""
+    canonical = json.dumps(origin, sort_keys=True, separators=(",", ":"))
+    return json.dumps({"hash": hashlib.sha256(canonical.encode()).hexdigest(), "origin": origin}, sort_keys=True)
+
+
+@dataclasses.dataclass
+class Contents:
+    """What a folder's parts hold, read from their files."""
+
+    ids: dict[str, pathlib.Path]  # cell id -> the part storing it
+    origins: dict[pathlib.Path, dict | None]  # part -> origin_text's record (None: stored without one)
+    damaged: dict[pathlib.Path, str]  # part -> what is wrong with it (unreadable, or its cells stored before)
+
+
 class ResultStore:
     def __init__(self, folder: pathlib.Path):
         self.folder = pathlib.Path(folder)
@@ -68,13 +93,38 @@ class ResultStore:
     def part_files(self) -> list[pathlib.Path]:
         return sorted(self.parts.glob("part-*.parquet"))
 
-    def stored_ids(self) -> set[str]:
-        """Ids of the cells whose batch has been stored."""
-        return {i for path in self.part_files() for i in pd.read_parquet(path, columns=["cell_id"])["cell_id"]}
+    def contents(self) -> Contents:
+        """Every part's cell ids and origin; a part that cannot be read, or that stores a cell an
+        earlier part (in name order) stores too, is damaged and contributes nothing."""
+        contents = Contents({}, {}, {})
+        for path in self.part_files():
+            try:
+                part = pyarrow.parquet.ParquetFile(path)
+                ids = part.read(columns=["cell_id"]).column("cell_id").to_pylist()
+                origin = (part.schema_arrow.metadata or {}).get(ORIGIN)
+                origin = None if origin is None else json.loads(origin)
+            except (OSError, ValueError, KeyError, pyarrow.ArrowException) as e:
+                contents.damaged[path] = f"unreadable: {str(e).splitlines()[0] if str(e) else type(e).__name__}"
+                continue
+            twice = next((i for i in ids if i in contents.ids), None)
+            if twice is not None:
+                contents.damaged[path] = f"stores cell {twice}, which {contents.ids[twice].name} stores too"
+                continue
+            contents.ids |= dict.fromkeys(ids, path)
+            contents.origins[path] = origin
+        return contents
 
-    def read_resolved(self) -> dict | None:
-        path = self.folder / RESOLVED
-        return json.loads(path.read_text()) if path.exists() else None
+    def clear(self) -> None:
+        """Delete every part: no cell is stored any more."""
+        for path in self.part_files():
+            path.unlink()
+
+    def set_aside(self, parts: Sequence[pathlib.Path]) -> None:
+        """Move `parts` into damaged/, so their cells count as not stored."""
+        if parts:
+            (self.folder / DAMAGED).mkdir(exist_ok=True)
+        for path in parts:
+            os.replace(path, self.folder / DAMAGED / path.name)
 
     @contextlib.contextmanager
     def writing(self) -> Iterator[ResultStore]:
@@ -95,11 +145,13 @@ class ResultStore:
         text = json.dumps(resolved, indent=2, default=str)
         atomic_write(self.folder / RESOLVED, lambda path: path.write_text(text))
 
-    def write_batch(self, rows: pd.DataFrame) -> pathlib.Path:
-        """Store one finished batch's rows as a new part file."""
+    def write_batch(self, rows: pd.DataFrame, origin: str) -> pathlib.Path:
+        """Store one finished batch's rows as a new part file, with their origin (origin_text)."""
         name = hashlib.sha256("\n".join(rows["cell_id"]).encode()).hexdigest()[:16]
         path = self.parts / f"part-{name}.parquet"
-        atomic_write(path, lambda p: rows.to_parquet(p, index=False))
+        table = pyarrow.Table.from_pandas(rows, preserve_index=False)
+        table = table.replace_schema_metadata((table.schema.metadata or {}) | {ORIGIN: origin.encode()})
+        atomic_write(path, lambda p: pyarrow.parquet.write_table(table, p))
         return path
 
     def consolidate(self, order: Sequence[str]) -> pd.DataFrame:

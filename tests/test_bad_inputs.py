@@ -26,6 +26,26 @@ BAD_INPUTS = {
     "run: --duration shorter than a plant step": (
         "run --dx 0 --dy 0 --backend cpu --duration 0.001 --out o",
         ["--duration 0.001: sim_dt (0.002 s) is longer than duration"], None),
+    "a 10^9-cell grid (a dry run too)": (
+        "sweep tiny.toml --dry-run --set grid.dx={start=-0.1,stop=0.1,num=1000000000}",
+        ["tiny.toml: limits.cells: the sweep has 6,000,000,000 cells (dx 1,000,000,000 x dy 3 x controller 2)",
+         "more than limits.cells = 1,000,000", "--set limits.cells=6000000000"], None),
+    "a step of 1e-12 on an axis": (
+        "sweep tiny.toml --set grid.dx={start=0,stop=0.1,step=1e-12}",
+        ["limits.cells: the sweep has 600,000,000,006 cells (dx 100,000,000,001 x"], None),
+    "[sample] count = 10^9": (
+        "sweep tiny.toml --set sample.count=1000000000 --set sample.mass_error={low=0.5,high=2.0}",
+        ["limits.cells: the sweep has 30,000,000,000 cells (1,000,000,000 samples x dx 5"], None),
+    "num = 1e9 (a float)": (
+        "sweep tiny.toml --set grid.dx={start=-0.1,stop=0.1,num=1e9}",
+        ["--set grid.dx: grid.dx.num: must be an integer (got 1000000000.0)"], None),
+    "duration = 1e9": (
+        "sweep tiny.toml --set settings.duration=1e9",
+        ["limits.steps_per_cell: an episode of 1e+09 s at sim_dt 0.002 s is 500,000,000,000 plant steps",
+         "--set limits.steps_per_cell=500000000000"], None),
+    "sim_dt = 1e-12": (
+        "sweep tiny.toml --set settings.sim_dt=1e-12",
+        ["limits.steps_per_cell: an episode of 1 s at sim_dt 1e-12 s is 1,000,000,000,000 plant steps"], None),
 }
 
 

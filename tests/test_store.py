@@ -7,6 +7,9 @@ from slidebal import store
 from slidebal.errors import InputError
 
 
+ORIGIN = store.origin_text({"plant": "fake"})
+
+
 def rows(ids):
     return pd.DataFrame({"cell_id": ids, "value": range(len(ids))})
 
@@ -27,13 +30,13 @@ def test_atomic_write_leaves_the_old_file_or_the_new_one(tmp_path):
 def test_parts_are_stored_consolidated_in_order_and_never_twice(tmp_path):
     results = store.ResultStore(tmp_path / "out")
     with results.writing():
-        results.write_batch(rows(["b", "c"]))
-        results.write_batch(rows(["a"]))
-        assert results.stored_ids() == {"a", "b", "c"}
+        results.write_batch(rows(["b", "c"]), ORIGIN)
+        results.write_batch(rows(["a"]), ORIGIN)
+        assert set(results.contents().ids) == {"a", "b", "c"}
         cells = results.consolidate(["a", "b", "c"])
         assert list(cells["cell_id"]) == ["a", "b", "c"]
         assert pd.read_csv(tmp_path / "out" / "cells.csv")["cell_id"].tolist() == ["a", "b", "c"]
-        results.write_batch(rows(["a", "d"]))
+        results.write_batch(rows(["a", "d"]), ORIGIN)
         with pytest.raises(RuntimeError, match="stored twice"):
             results.consolidate(["a", "b", "c"])
 
@@ -42,7 +45,7 @@ def test_leftover_temporary_files_are_ignored_then_removed(tmp_path):
     results = store.ResultStore(tmp_path)
     results.parts.mkdir()
     rows(["x"]).to_parquet(results.parts / ".tmp-part-0.parquet")
-    assert results.stored_ids() == set()
+    assert results.contents().ids == {}
     with results.writing():
         assert list(results.parts.iterdir()) == []
 

@@ -169,10 +169,66 @@ def test_a_grown_grid_reuses_the_stored_cells(fake_sweep, tmp_path, reference):
     pd.testing.assert_frame_equal(run(fake_sweep, out), reference)
 
 
-def test_resuming_with_other_settings_is_refused(fake_sweep, tmp_path):
-    run(fake_sweep, tmp_path / "out", **{"grid.controller": ["static"]})
-    with pytest.raises(InputError, match="holds cells of another sweep .settings was"):
-        run(fake_sweep, tmp_path / "out", **{"settings.duration": 2.0})
+@pytest.mark.parametrize("change", [{"settings.duration": 2.0}, {"backend": "jax"}, {"settings.dtype": "float32"}],
+                         ids=["settings", "backend", "dtype"])
+def test_resuming_with_another_origin_is_refused_whatever_files_are_gone(fake_sweep, tmp_path, reference, change):
+    """Each part carries the origin of its rows: config.resolved.json gone, a run of other settings
+    or another backend still does not take the stored cells for its own; --restart starts over."""
+    out = tmp_path / "out"
+    run(fake_sweep, out, backend="cpu", **{"grid.controller": ["static"]})
+    (out / "config.resolved.json").unlink()
+    key = next(iter(change))
+    with pytest.raises(InputError, match=f"holds cells of another sweep .part-[0-9a-f]+.parquet: {key}.* was .*, now "
+                                         ".*; choose another --out folder, or rerun with --restart"):
+        run(fake_sweep, out, **{"backend": "cpu"} | change)
+    restarted = sweep.run_sweep(fake_sweep, out=str(out), progress_bar=False, report=False, restart=True,
+                                **{"backend": "cpu"} | change)
+    assert len(restarted) == CELLS == len(stored_ids(out))
+    assert set(restarted["backend"]) == {change.get("backend", "cpu")}
+
+
+def _truncate(part):
+    part.write_bytes(part.read_bytes()[:100])
+
+
+def _garbage(part):
+    part.write_bytes(b"not a parquet file")
+
+
+def _duplicate(part):
+    (part.parent / "part-ffffffffffffffff.parquet").write_bytes(part.read_bytes())
+
+
+@pytest.mark.parametrize("damage", [_truncate, _garbage, _duplicate], ids=["truncated", "garbage", "duplicated"])
+def test_a_damaged_part_is_named_and_repair_reruns_just_its_cells(fake_sweep, tmp_path, reference, damage, monkeypatch):
+    out = tmp_path / "out"
+    run(fake_sweep, out)
+    part = store.ResultStore(out).part_files()[1]
+    damage(part)
+    damaged = store.ResultStore(out).part_files()[-1] if damage is _duplicate else part
+    with pytest.raises(InputError, match=f"^{damaged}: damaged, .*; rerun with --repair"):
+        run(fake_sweep, out)
+    calls = {"n": 0}
+    original = fake.FakeSimulator.run
+    monkeypatch.setattr(fake.FakeSimulator, "run", lambda *a: calls.update(n=calls["n"] + 1) or original(*a))
+    repaired = sweep.run_sweep(fake_sweep, out=str(out), progress_bar=False, report=False, repair=True)
+    pd.testing.assert_frame_equal(repaired, reference)
+    assert calls["n"] == (0 if damage is _duplicate else 1), "repair ran more than the damaged part's cells"
+    assert [p.name for p in (out / "damaged").iterdir()] == [damaged.name]
+
+
+def test_cells_stored_between_planning_and_running_are_not_run_again(fake_sweep, tmp_path, reference):
+    """The stored cells are read again under the folder's lock: a run planned while another one
+    stores the same cells (here in other batches) reruns none of them."""
+    out = tmp_path / "out"
+    planned = sweep.plan(fake_sweep, {"out": str(out)})
+    run(fake_sweep, out, batch_size=5)
+    calls = {"n": 0}
+    original = fake.FakeSimulator.run
+    planned.simulator.run = lambda *a: calls.update(n=calls["n"] + 1) or original(planned.simulator, *a)
+    cells = sweep.execute(planned, progress_bar=False, report=False)
+    assert calls["n"] == 0 and cells.attrs["timing"]["cells"] == 0
+    pd.testing.assert_frame_equal(cells, reference)
 
 
 def test_compile_time_is_the_first_batch_over_later_batches_of_its_choices():
@@ -205,3 +261,12 @@ def test_the_dry_run_counts_the_steps_that_run(fake_sweep, tmp_path):
     settings = planned.config.simulator_settings()
     assert settings.control_steps == 1 and planned.steps_per_cell == 200
     assert "steps: 200 plant steps per cell (0.5 s: 1 control steps of 200 at 0.002 s)" in sweep.describe(planned)
+
+
+def test_a_sweep_estimated_over_limits_hours_is_refused(fake_sweep, tmp_path):
+    progress.remember(progress.machine_key("fake", "cpu"), cell_steps=1, wall_s=3600.0, compile_s=0.0)  # 1 h a step
+    overrides = {"out": str(tmp_path / "out"), "backend": "cpu"}
+    with pytest.raises(InputError, match=r"limits.hours: the sweep would take about 15,000.0 h on this machine .*"
+                                         r"more than limits.hours = 24; .* --set limits.hours=15000$"):
+        sweep.plan(fake_sweep, overrides)  # 30 cells x 500 steps
+    assert len(sweep.plan(fake_sweep, overrides | {"limits.hours": 15000.0}).todo) == CELLS
