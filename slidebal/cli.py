@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import pathlib
 import sys
 import tempfile
@@ -197,6 +198,9 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as e:
         print(f"slidebal: error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader of stdout went away (`slidebal sweep --dry-run | head`): nothing to say
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so that the exit's flush fails silently
+        return 0
     except KeyboardInterrupt:
         resume = "; run the same command (without --restart) again to resume" if args.command == "sweep" else ""
         print(f"slidebal {args.command}: interrupted{resume}", file=sys.stderr)

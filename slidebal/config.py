@@ -89,6 +89,17 @@ class Range(BaseModel):
         return [float(v) for v in np.round(np.linspace(self.start, self.stop, self.count()), DECIMALS)]
 
 
+def _folder_name(name: str) -> str:
+    """A name that names a folder (of results/, or of a run's output): one path component."""
+    if "/" in name or "\\" in name or name in (".", ".."):
+        raise ValueError(f"{name!r} is not a folder name (it names the output folder, and would leave "
+                         "results/); use letters, digits, '-' and '_', or give out for the folder")
+    return name
+
+
+FolderName = Annotated[str, Field(min_length=1), pydantic.AfterValidator(_folder_name)]
+
+
 def _axis_kind(value: Any) -> str:
     return "range" if isinstance(value, (Mapping, Range)) else "list"
 
@@ -111,7 +122,7 @@ class Case(BaseModel):
     """A named cell: parameter name -> value (checked against the parameter table in `check`)."""
 
     model_config = ConfigDict(strict=True, extra="allow", allow_inf_nan=False)
-    name: str = Field(min_length=1)
+    name: FolderName
     __pydantic_extra__: dict[str, Any]
 
     def values(self) -> dict[str, Any]:
@@ -211,11 +222,11 @@ class SweepConfig(BaseModel):
     """A whole sweep: what varies (grid, case) and what is fixed (everything else)."""
 
     model_config = _STRICT
-    name: str = Field(default="sweep", min_length=1)
+    name: FolderName = "sweep"
     plant: Literal[PLANTS] = "biped"
     backend: Literal[BACKENDS] = "auto"
     batch_size: int = Field(default=256, ge=1)
-    out: str | None = None
+    out: str | None = Field(default=None, min_length=1)
     settings: SettingsTable = Field(default_factory=SettingsTable)
     grid: dict[str, Axis] = Field(default_factory=dict)
     case: list[Case] = Field(default_factory=list)
@@ -304,8 +315,11 @@ def load(config: str | pathlib.Path | Mapping, overrides: Mapping[str, Any] = {}
             raw = tomllib.loads(path.read_text())
         except FileNotFoundError:
             raise InputError(f"{source}: no such file; check the path (configs ship in sweeps/)") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise InputError(f"{source}: cannot read ({e}); check the path and its permissions") from None
+        except UnicodeDecodeError as e:
+            raise InputError(f"{source}: not UTF-8 text (byte {e.object[e.start]:#04x} at offset {e.start}); "
+                             "save it as UTF-8") from None
+        except OSError as e:
+            raise InputError(f"{source}: cannot read ({e.strerror}); check the path and its permissions") from None
         except tomllib.TOMLDecodeError as e:
             raise InputError(f"{source}: not valid TOML ({e}); fix the syntax there") from None
         raw.setdefault("name", path.stem)
@@ -346,6 +360,10 @@ def _explain(error: Mapping, key: str) -> str:
         return f"unknown key; remove it or use one of: {', '.join(_known_keys(key))}"
     if kind == "missing":
         return "required; add it"
+    if kind == "model_type" and re.fullmatch(r"sample\.[^.]+", key):
+        return (f"must be a table, a sampled parameter's span, as is every key of [sample] but count and seed "
+                f"(got {got!r}); "
+                f"write e.g. {key.split('.')[1]} = {{low = 0.1, high = 1.0}}, or correct the key's spelling")
     if kind in _TYPE_NAMES:
         return f"must be {_TYPE_NAMES[kind]} (got {got!r}); write {_TYPE_NAMES[kind]}"
     if kind == "finite_number":
@@ -357,8 +375,8 @@ def _explain(error: Mapping, key: str) -> str:
         return f"must be {op} {bound} (got {got!r}); write a {noun} {op} {bound}"
     if kind == "literal_error":
         return f"must be one of {ctx['expected']} (got {got!r}); write one of them"
-    if kind == "too_short":
-        return "must not be empty; list at least one value"
+    if kind in ("too_short", "string_too_short"):
+        return "must not be empty; list at least one value" if kind == "too_short" else "must not be empty; write one"
     if kind == "value_error":
         return str(ctx.get("error", error["msg"]))
     return f"{error['msg']} (got {got!r})"

@@ -20,11 +20,13 @@ import pathlib
 
 import numpy as np
 import pandas as pd
+import pyarrow
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 from matplotlib.ticker import MaxNLocator, NullFormatter
 
 from slidebal.errors import InputError
+from slidebal.simulator import CORE_METRICS
 from slidebal.store import CELLS, RESOLVED
 
 MAP = ("dx", "dy")  # [m] the basin map's axes
@@ -49,20 +51,45 @@ def support_polygon() -> tuple[float, float, float, float]:
 
 
 def read(folder: pathlib.Path) -> tuple[pd.DataFrame, dict]:
-    """The cells of a sweep folder and its resolved config ({} if absent)."""
+    """The cells of a sweep folder (cells.parquet, else cells.csv: also where the parquet file is
+    damaged) and its resolved config ({} if absent); InputError naming the file that is damaged or
+    foreign."""
     folder = pathlib.Path(folder)
-    parquet, csv = folder / f"{CELLS}.parquet", folder / f"{CELLS}.csv"
-    if parquet.exists():
-        cells = pd.read_parquet(parquet)
-    elif csv.exists():
-        cells = pd.read_csv(csv)
-    else:
-        raise InputError(
-            f"{folder}: has no {parquet.name} or {csv.name}; run `slidebal sweep` into it first "
-            "(a killed sweep resumes when run again)"
-        )
-    resolved = folder / RESOLVED
-    return cells, json.loads(resolved.read_text()) if resolved.exists() else {}
+    files = [(folder / f"{CELLS}.parquet", pd.read_parquet), (folder / f"{CELLS}.csv", pd.read_csv)]
+    damaged = []
+    for path, reader in files:
+        if not path.exists():
+            continue
+        try:
+            cells = reader(path)
+        except (OSError, ValueError, UnicodeDecodeError, pyarrow.ArrowException) as e:
+            damaged.append(f"{path}: damaged ({str(e).splitlines()[0] if str(e) else type(e).__name__})")
+            continue
+        missing = [c for c in ("cell_id", *CORE_METRICS) if c not in cells]
+        if missing:
+            raise InputError(f"{path}: not a sweep's cells (no column {', '.join(missing)}); give a folder "
+                             "`slidebal sweep` wrote")
+        return cells, _resolved(folder / RESOLVED)
+    if damaged:
+        raise InputError("; ".join(damaged) + "; run the sweep into this folder again (it rebuilds them from parts/)")
+    raise InputError(
+        f"{folder}: has no {files[0][0].name} or {files[1][0].name}; run `slidebal sweep` into it first "
+        "(a killed sweep resumes when run again)"
+    )
+
+
+def _resolved(path: pathlib.Path) -> dict:
+    """A folder's config.resolved.json ({} if absent)."""
+    if not path.exists():
+        return {}
+    try:
+        resolved = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise InputError(f"{path}: not readable JSON ({e}); delete it (the report then draws on the cells alone), "
+                         "or run the sweep into this folder again") from None
+    if not isinstance(resolved, dict):
+        raise InputError(f"{path}: not a resolved config (a JSON object); delete it, or run the sweep again")
+    return resolved
 
 
 def varied(cells: pd.DataFrame, resolved: dict) -> list[str]:

@@ -13,7 +13,8 @@ win over it.
 Writes, for each case: trace_<controller>.csv, summary.csv (one row per controller), the
 figures of `slidebal.figures` as PNG, and README.md (what ran, and notes such as a skipped film
 strip); into the out folder for one case, into a subfolder named after it for several, with a
-README.md there that says which file is which of the paper's figures. Every episode of the run
+README.md there that says which file is which of the paper's figures. The out folder must be new,
+empty, or an earlier run's output, which is replaced whole (`slidebal.run_output`). Every episode of the run
 is simulated in one call (one batch, one compiled program, on the jax backend). A fall is a
 result: the exit code is 0 once the episodes completed.
 """
@@ -29,7 +30,7 @@ import pandas as pd
 
 import slidebal
 import slidebal.workers
-from slidebal import config, figures
+from slidebal import config, figures, run_output
 from slidebal.config import parse_assignment
 from slidebal.errors import InputError
 from slidebal.outputs import NAMES
@@ -38,7 +39,6 @@ from slidebal.plants import resolve_backend
 from slidebal.sim import cell
 from slidebal.sim.episode import METRICS, fall_cause_names
 from slidebal.simulator import Settings
-from slidebal.store import check_writable
 
 PAPER = pathlib.Path(slidebal.__file__).parents[1] / "sweeps" / "paper.toml"
 TRACE_EVERY = 2  # plant steps between trace samples (4 ms at the default 2 ms step)
@@ -131,6 +131,8 @@ def _places(case_names: list[str] | None, dx, dy, cfg: config.SweepConfig) -> li
         return [(f"dx{dx:g}_dy{dy:g}", dx, dy, {})]
     known = {c.name: c.values() for c in cfg.case}
     names = list(known) if "all" in case_names else list(dict.fromkeys(case_names))
+    if not names:
+        raise InputError(f"--case all: {cfg.source} has no [[case]]; add one there, or give --dx and --dy")
     for name in names:
         if name not in known:
             raise InputError(f"--case {name}: no such case in {cfg.source}; use one of {', '.join(known) or '(none)'}, or all")
@@ -160,7 +162,7 @@ def plan(args: argparse.Namespace) -> tuple[list[Case], pathlib.Path]:
                   fixed_parameters(cfg) | own | overrides, backend, settings) for label, dx, dy, own in places]
     name = "paper" if args.case is not None and "all" in args.case else "_".join(c.label for c in cases)
     out = pathlib.Path(args.out if args.out is not None else f"results/run-{name}")
-    check_writable(out)
+    run_output.check(out)
     return cases, out
 
 
@@ -303,9 +305,15 @@ def main(args: argparse.Namespace) -> int:
     first = cases[0]
     print(f"slidebal run {', '.join(c.label for c in cases)}: {', '.join(first.controllers)} on {first.backend}, "
           f"{first.settings.duration} s episodes", flush=True)
-    for case, results in zip(cases, simulate(cases)):
-        write(case, results, out if len(cases) == 1 else out / case.label, getattr(args, "command_line", None))
-    if len(cases) > 1:
-        (out / "README.md").write_text(_paper_index(cases, getattr(args, "command_line", None)))
+    command_line = getattr(args, "command_line", None)
+    results = simulate(cases)
+
+    def write_all(folder: pathlib.Path):
+        for case, episodes in zip(cases, results):
+            write(case, episodes, folder if len(cases) == 1 else folder / case.label, command_line)
+        if len(cases) > 1:
+            (folder / "README.md").write_text(_paper_index(cases, command_line))
+
+    run_output.replace(out, write_all, command_line or ["slidebal", "run"])
     print(f"wrote {out}")
     return 0

@@ -59,7 +59,6 @@ class Settings:
     # H200 pallas ran the closed loop 1.5x faster at 65536 instances (float32), fixed the 3362 of the
     # 41 x 41 basin sweep 1.6x faster (float64; docs/benchmarks.md)
     qp_solver: str = "fixed"
-    seed: int = 0
 
     @property
     def control_steps(self) -> int:

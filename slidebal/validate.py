@@ -266,9 +266,16 @@ def main(args: argparse.Namespace) -> int:
         print(f"episode check: {duration} s on cpu and jax (MJX compiles first; minutes on a CPU)", flush=True)
         checks.append(check_episode(duration))
     print_table(checks)
-    if backend != "jax":
-        print(f"episode check skipped: backend {args.backend!r} resolves to {backend}; "
-              "pass --backend jax to compare whole episodes (MJX compiles for minutes on a CPU)")
-    passed = all(c.passed for c in checks)
-    print("overall:", "PASS" if passed else "FAIL")
-    return 0 if passed else 1
+    skipped = [] if backend == "jax" else ["plant float32", "plant float64", "episode"]
+    print("overall:", verdict(checks, skipped))
+    if skipped:
+        print(f"(backend {args.backend!r} resolves to {backend}; --backend jax runs the skipped checks, "
+              "MJX compiling for minutes on a CPU)")
+    return 0 if all(c.passed for c in checks) else 1
+
+
+def verdict(checks: list[Check], skipped: list[str]) -> str:
+    """FAIL if a check failed; PASS only if none was skipped; else what passed and what did not run."""
+    if not all(c.passed for c in checks):
+        return "FAIL"
+    return f"PASS of the {len(checks)} checks run; not run: {', '.join(skipped)}" if skipped else "PASS"

@@ -46,7 +46,48 @@ BAD_INPUTS = {
     "sim_dt = 1e-12": (
         "sweep tiny.toml --set settings.sim_dt=1e-12",
         ["limits.steps_per_cell: an episode of 1 s at sim_dt 1e-12 s is 1,000,000,000,000 plant steps"], None),
+    "run --case all, the config without [[case]]": (
+        "run --case all --config nocase.toml --backend cpu",
+        ["--case all: nocase.toml has no [[case]]; add one there, or give --dx and --dy"],
+        lambda f: (f / "nocase.toml").write_text("[settings]\nduration = 0.1\n")),
+    "sweep --out ''": (["sweep", "tiny.toml", "--out", ""], ["--set out: must not be empty"], None),
+    "run --out ''": (["run", "--dx", "0", "--dy", "0", "--backend", "cpu", "--out", ""],
+                     ["--out '.': is the working folder or one above it"], None),
+    "name = '../..' (out of results/)": (
+        "sweep escape.toml", ["escape.toml: name: '../..' is not a folder name", "would leave results/"],
+        lambda f: (f / "escape.toml").write_text("plant = 'fake'\nname = '../..'\n")),
+    "a case named '../x' (run's subfolder)": (
+        "run --case all --config cases.toml --backend cpu", ["cases.toml: case[1].name: '../x' is not a folder name"],
+        lambda f: (f / "cases.toml").write_text("[[case]]\nname = 'a'\ndx = 0.0\n[[case]]\nname = '../x'\ndx = 0.01\n")),
+    "run into a folder of other files": (
+        "run --dx 0 --dy 0 --backend cpu --out used",
+        ["used: holds notes.txt, which no earlier slidebal run wrote there; choose another --out folder, or empty this one"],
+        lambda f: (f / "used").mkdir() or (f / "used" / "notes.txt").write_text("mine")),
+    "report of a foreign cells.csv": (
+        "report foreign", ["foreign/cells.csv: not a sweep's cells (no column cell_id, success"],
+        lambda f: (f / "foreign").mkdir() or (f / "foreign" / "cells.csv").write_text("a,b\n1,2\n")),
+    "report with a bad config.resolved.json": (
+        "report bad", ["bad/config.resolved.json: not readable JSON", "delete it"], lambda f: _sweep_folder(f / "bad", "{oops")),
+    "report of a damaged cells.parquet, no cells.csv": (
+        "report broken", ["broken/cells.parquet: damaged"],
+        lambda f: (f / "broken").mkdir() or (f / "broken" / "cells.parquet").write_bytes(b"PAR1 garbage")),
+    "settings.seed (never read)": ("sweep tiny.toml --set settings.seed=1", ["settings.seed: unknown key"], None),
+    "[sample] seeed": (
+        "sweep seeed.toml", ["seeed.toml: sample.seeed: must be a table, a sampled parameter's span, as is every key of [sample] but count and seed", "(got 1)", "correct the key's spelling"],
+        lambda f: (f / "seeed.toml").write_text("plant = 'fake'\n[sample]\ncount = 4\nseeed = 1\n"
+                                                "mass_error = {low = 0.5, high = 2.0}\n")),
+    "a config not in UTF-8": (
+        "sweep latin.toml", ["latin.toml: not UTF-8 text (byte 0xe9 at offset 11); save it as UTF-8"],
+        lambda f: (f / "latin.toml").write_bytes("name = 'caf\u00e9'\n".encode("latin-1"))),
 }
+
+
+def _sweep_folder(folder: pathlib.Path, resolved: str):
+    """A folder with a sweep's cells.csv (one cell) and `resolved` as its config.resolved.json."""
+    folder.mkdir()
+    (folder / "cells.csv").write_text("cell_id,controller,dx,dy,success,fell,fall_time,settle_time,min_fri_margin\n"
+                                      "abc,sliding,0.0,0.0,True,False,,0.5,0.01\n")
+    (folder / "config.resolved.json").write_text(resolved)
 
 
 @pytest.mark.parametrize("name", BAD_INPUTS, ids=list(BAD_INPUTS))

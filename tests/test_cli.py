@@ -156,3 +156,18 @@ def test_bench_parts_pass_their_arguments_through(monkeypatch):
     qp = fake_module(monkeypatch, "slidebal.qp.bench")
     assert main(["bench", "qp", "--batch", "64", "--json", "x"]) == 0
     assert qp.calls == [["--batch", "64", "--json", "x"]]
+
+
+def test_a_reader_that_stops_early_gets_no_traceback(fake_sweep, tmp_path):
+    """`slidebal sweep --dry-run | head`: the pipe is closed before the plan is printed."""
+    import os
+    import subprocess
+
+    from conftest import REPO
+
+    command = [sys.executable, "-m", "slidebal", "sweep", str(fake_sweep), "--out", str(tmp_path / "out"), "--dry-run"]
+    process = subprocess.Popen(command, cwd=REPO, env=os.environ | {"PYTHONPATH": str(REPO)},
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process.stdout.close()  # long before the plan is printed: the interpreter is still starting
+    err = process.stderr.read()
+    assert process.wait() == 0 and err == "", err

@@ -103,3 +103,11 @@ def test_a_parameter_that_only_followed_another_is_not_varied():
     resolved = {"parameters": [{"name": "com_kp"}, {"name": "com_kp_y", "follows": "com_kp"}]}
     assert report.varied(cells.iloc[:2], resolved) == ["com_kp"]  # com_kp_y equal to com_kp: it followed
     assert report.varied(cells, resolved) == ["com_kp", "com_kp_y"]  # set on its own in two cells
+
+
+def test_a_damaged_cells_parquet_falls_back_to_cells_csv(fake_sweep, tmp_path):
+    out = tmp_path / "out"
+    run_sweep(fake_sweep, out=str(out), progress_bar=False, report=False)
+    (out / "cells.parquet").write_bytes(b"PAR1 cut short")
+    cells, _ = report.read(out)
+    pd.testing.assert_frame_equal(cells, pd.read_csv(out / "cells.csv"))

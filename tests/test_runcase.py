@@ -53,6 +53,12 @@ def test_all_paper_cases_run_in_one_command_a_folder_each(tmp_path):
         assert figure in index
     assert (out / "combined" / "forward_com.png").stat().st_size > 0
     assert not (out / "summary.csv").exists()
+    # a run into its own earlier output replaces it whole: none of the paper run's files stays beside it
+    assert cli.main(["run", "--dx", "0.0", "--dy", "0.02", "--controller", "static", "--backend", "cpu",
+                     "--duration", "0.05", "--out", str(out)]) == 0
+    assert not any((out / case).exists() for case in runcase.paper_cases())
+    assert (out / "trace_static.csv").exists() and not (out / "trace_sliding.csv").exists()
+    assert not list(out.parent.glob(".tmp-*")), "the staging folder was left behind"
 
 
 def test_a_list_of_cases_with_an_unknown_one_writes_nothing(tmp_path, capsys):

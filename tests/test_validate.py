@@ -31,3 +31,10 @@ def test_episode_check_passes():
     code = "from slidebal import validate; c = validate.check_episode(0.05); print(c); raise SystemExit(0 if c.passed else 1)"
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=1800)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+
+
+def test_the_verdict_is_no_plain_pass_when_checks_were_skipped():
+    passed, failed = (validate.Check("qp", 0.0, 1.0, "-", ok, "") for ok in (True, False))
+    assert validate.verdict([passed], []) == "PASS"
+    assert validate.verdict([passed], ["episode"]) == "PASS of the 1 checks run; not run: episode"
+    assert validate.verdict([passed, failed], ["episode"]) == "FAIL"
