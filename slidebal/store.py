@@ -103,6 +103,8 @@ class ResultStore:
                 ids = part.read(columns=["cell_id"]).column("cell_id").to_pylist()
                 origin = (part.schema_arrow.metadata or {}).get(ORIGIN)
                 origin = None if origin is None else json.loads(origin)
+                if origin is not None and not (isinstance(origin, dict) and {"hash", "origin"} <= set(origin)):
+                    raise ValueError(f"its metadata {ORIGIN.decode()} is not an origin record")
             except (OSError, ValueError, KeyError, pyarrow.ArrowException) as e:
                 contents.damaged[path] = f"unreadable: {str(e).splitlines()[0] if str(e) else type(e).__name__}"
                 continue
