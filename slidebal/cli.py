@@ -47,7 +47,7 @@ def _overrides(args: argparse.Namespace) -> dict:
 def _sweep(args: argparse.Namespace) -> int:
     from slidebal.engine import describe, execute, plan
 
-    planned = plan(args.config, _overrides(args), restart=args.restart, repair=args.repair)
+    planned = plan(args.config, _overrides(args), restart=args.restart, repair=args.repair, dry_run=args.dry_run)
     if args.dry_run:
         print(describe(planned))
         return 0

@@ -397,8 +397,12 @@ def check(config: SweepConfig, parameters: tuple[Parameter, ...], plant: str) ->
             raise config.fail(f"grid.{name}", f"unknown parameter of plant {plant!r}; use one of: {known}")
         if isinstance(axis, Range) and table[name].choices:
             raise config.fail(f"grid.{name}", f"is categorical; list its values, e.g. {list(table[name].choices)}")
+        seen = set()
         for value in config.axes()[name]:
             _check_value(config, f"grid.{name}", table[name], value)
+            if value in seen:
+                raise config.fail(f"grid.{name}", f"holds {value!r} twice, which would make two cells alike; give each value once")
+            seen.add(value)
     names = [case.name for case in config.case]
     for i, case in enumerate(config.case):
         if case.name in names[:i]:

@@ -8,6 +8,7 @@ cluster, storing each finished batch at once, then consolidates cells.csv/.parqu
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib.metadata
 import json
 import pathlib
@@ -27,6 +28,7 @@ from slidebal.errors import InputError
 from slidebal.simulator import CORE_METRICS, Settings, Simulator
 from slidebal.store import DAMAGED, ResultStore, check_writable, origin_text
 
+SHOWN = 20  # cells a dry run lists
 VERSIONS = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy", "qpsolvers", "clarabel")
 
 # One batch's results: the batch, metric name -> (n,) array for its real cells, the backend that ran it.
@@ -35,17 +37,37 @@ Result = tuple[grid.Batch, dict[str, np.ndarray], str]
 
 @dataclasses.dataclass(frozen=True)
 class Plan:
-    """A validated sweep, ready to run; nothing has been written yet."""
+    """A validated sweep, ready to run; nothing has been written yet. Its cells are built when
+    first asked for: a dry run into a folder that stores none only counts them."""
 
     config: SweepConfig
     simulator: Simulator
     backend: str  # resolved: jax | cpu
-    cells: pd.DataFrame  # every cell of the sweep (grid.expand's columns)
-    todo: pd.DataFrame  # the cells not stored yet (execute decides again under the folder's lock)
     batch_size: int  # config.batch_size, at most simulator.max_batch, rounded up to a multiple of the local device count
     store: ResultStore
     restart: bool = False  # delete the stored cells first
     repair: bool = False  # move damaged parts aside first
+
+    @functools.cached_property
+    def cells(self) -> pd.DataFrame:
+        """Every cell of the sweep (grid.expand's columns)."""
+        return grid.expand(self.config, self.simulator.parameters)
+
+    @functools.cached_property
+    def stored(self) -> list[str]:
+        """Ids of the stored cells the run reuses (none with restart); InputError for a folder that
+        holds damaged parts (without repair) or another sweep's. execute reads them again under the lock."""
+        return [] if self.restart else _reusable(self)[0]
+
+    @functools.cached_property
+    def todo(self) -> pd.DataFrame:
+        """The cells not stored yet."""
+        return self.cells[~self.cells["cell_id"].isin(self.stored)]
+
+    @property
+    def todo_count(self) -> int:
+        """How many cells are not stored yet; counted without building them where none is stored."""
+        return len(self.todo) if self.stored else self.config.cell_count()
 
     @property
     def steps_per_cell(self) -> int:
@@ -62,13 +84,14 @@ class Plan:
     @property
     def estimate_s(self) -> float | None:
         """Seconds the cells to run would take on this machine, from its earlier runs (None: none yet)."""
-        return progress.estimate(progress.machine_key(self.config.plant, self.backend), len(self.todo) * self.steps_per_cell)
+        return progress.estimate(progress.machine_key(self.config.plant, self.backend), self.todo_count * self.steps_per_cell)
 
 
 def plan(config: str | pathlib.Path | Mapping, overrides: Mapping[str, Any] = {}, restart: bool = False,
-         repair: bool = False) -> Plan:
+         repair: bool = False, dry_run: bool = False) -> Plan:
     """Validate a config and its output folder; raises InputError on bad input, writes nothing.
-    restart: the stored cells are deleted before the run; repair: damaged parts are moved aside."""
+    restart: the stored cells are deleted before the run; repair: damaged parts are moved aside;
+    dry_run: the cells are not built (but to count the stored ones among them)."""
     cfg = load(config, overrides)
     limits.check_size(cfg)
     simulator = plants.get_simulator(cfg.plant, cfg.backend)
@@ -76,13 +99,12 @@ def plan(config: str | pathlib.Path | Mapping, overrides: Mapping[str, Any] = {}
     if missing:
         raise RuntimeError(f"simulator {simulator.name!r} lacks the core metrics {sorted(missing)}")
     check(cfg, simulator.parameters, cfg.plant)
-    cells = grid.expand(cfg, simulator.parameters)
     check_writable(cfg.out_dir)
     batch_size = grid.round_up(min(cfg.batch_size, simulator.max_batch or cfg.batch_size), devices.device_count())
-    planned = Plan(cfg, simulator, plants.resolve_backend(cfg.backend), cells, cells, batch_size,
-                   ResultStore(cfg.out_dir), restart, repair)
-    reused, _ = ([], []) if restart else _reusable(planned)
-    planned = dataclasses.replace(planned, todo=cells[~cells["cell_id"].isin(reused)])
+    planned = Plan(cfg, simulator, plants.resolve_backend(cfg.backend), batch_size, ResultStore(cfg.out_dir),
+                   restart, repair)
+    if not dry_run:
+        len(planned.todo)  # the cells built (two alike refused) and the folder's checked, before anything is written
     limits.check_time(cfg, planned.estimate_s)
     return planned
 
@@ -152,8 +174,8 @@ def execute(
             store.clear()
         reused, damaged = _reusable(plan)
         store.set_aside(damaged)
-        plan = dataclasses.replace(plan, todo=plan.cells[~plan.cells["cell_id"].isin(reused)])
-        batches = grid.batches(plan.todo, plan.simulator.parameters, plan.batch_size)
+        todo = plan.cells[~plan.cells["cell_id"].isin(reused)]
+        batches = grid.batches(todo, plan.simulator.parameters, plan.batch_size)
         if ray_address:
             from slidebal.ray_backend import run_on_ray
 
@@ -162,13 +184,13 @@ def execute(
             results = run_local(plan.simulator, plan.backend, settings, batches)
         resolved = provenance(plan, command)
         store.write_resolved(resolved)
-        stored = _store_all(plan, store, results, progress_bar)
-        timing = _timing(len(plan.todo), stored, sequential=not ray_address)
+        stored = _store_all(plan, len(todo), store, results, progress_bar)
+        timing = _timing(len(todo), stored, sequential=not ray_address)
         cells = store.consolidate(plan.cells["cell_id"])
         store.write_resolved(resolved | {"timing": timing})
     if timing["compile_s"] is not None:
         key = progress.machine_key(plan.config.plant, plan.backend)
-        progress.remember(key, len(plan.todo) * plan.steps_per_cell, timing["wall_s"], timing["compile_s"])
+        progress.remember(key, len(todo) * plan.steps_per_cell, timing["wall_s"], timing["compile_s"])
     if report:
         from slidebal.report import build_report
 
@@ -201,12 +223,12 @@ def rows(result: Result) -> pd.DataFrame:
     return table.assign(backend=backend)
 
 
-def _store_all(plan: Plan, store: ResultStore, results: Iterable[Result], progress_bar: bool) -> list[tuple[float, tuple]]:
-    """Store each batch as it finishes; returns, per stored batch, the seconds [s] since the one
-    before and its choices (grid.Batch.choices)."""
+def _store_all(plan: Plan, todo: int, store: ResultStore, results: Iterable[Result], progress_bar: bool) -> list[tuple[float, tuple]]:
+    """Store each batch (of the `todo` cells to run) as it finishes; returns, per stored batch, the
+    seconds [s] since the one before and its choices (grid.Batch.choices)."""
     stored = []
     last = time.perf_counter()
-    with progress.bar(len(plan.cells), len(plan.cells) - len(plan.todo), plan.config.name, progress_bar) as shown:
+    with progress.bar(len(plan.cells), len(plan.cells) - todo, plan.config.name, progress_bar) as shown:
         for result in results:
             store.write_batch(rows(result), plan.origin)
             now = time.perf_counter()
@@ -273,7 +295,7 @@ def _readable(seconds: float) -> str:
 
 def describe(plan: Plan) -> str:
     """The --dry-run report: cells, batches, devices and a time estimate."""
-    cfg, n_todo, s = plan.config, len(plan.todo), plan.config.settings
+    cfg, n_cells, n_todo, s = plan.config, plan.config.cell_count(), plan.todo_count, plan.config.settings
     n_batches = grid.round_up(n_todo, plan.batch_size) // plan.batch_size
     axes = ", ".join(f"{name} x{n}" for name, n in cfg.sizes().items()) or "none"
     crossed = ""  # what the grid is crossed with: cases, sampled settings
@@ -287,12 +309,12 @@ def describe(plan: Plan) -> str:
         if seconds is not None
         else f"unknown: no {cfg.plant}/{plan.backend} run measured on this machine yet (slidebal bench sweep measures one)"
     )
-    with pd.option_context("display.max_rows", 20, "display.width", 160):
-        table = plan.cells.to_string(max_rows=20)
+    shown = grid.first(cfg, plan.simulator.parameters, SHOWN)
+    table = shown.to_string(line_width=160) + (f"\n... and {n_cells - SHOWN} more cells" if n_cells > SHOWN else "")
     return "\n".join(
         [
             f"sweep {cfg.name}: plant {cfg.plant}, backend {plan.backend}, output {cfg.out_dir}",
-            f"cells: {len(plan.cells)} = {crossed}grid {axes}; {len(plan.cells) - n_todo} already stored, {n_todo} to run",
+            f"cells: {n_cells} = {crossed}grid {axes}; {n_cells - n_todo} already stored, {n_todo} to run",
             f"batches: {n_batches} of {plan.batch_size} cells ({n_batches * plan.batch_size - n_todo} padding rows)",
             f"devices: {', '.join(devices.describe())}",
             f"steps: {plan.steps_per_cell} plant steps per cell ({cfg.settings.duration} s: "

@@ -43,22 +43,7 @@ def expand(config: SweepConfig, parameters: tuple[Parameter, ...]) -> pd.DataFra
     it has a [sample]), then every parameter (numbers as float, categorical as choice names).
     Raises InputError if two cells coincide.
     """
-    axes = config.axes()
-    base = defaults(parameters)
-    draws = list(enumerate(config.sample.draws())) if config.sample else [(None, {})]
-    rows = []
-    for case in config.case or [None]:
-        for index, drawn in draws:
-            fixed = base | (case.values() if case else {}) | drawn
-            given = set(case.values() if case else {}) | set(drawn) | set(axes)
-            named = ({"case": case.name} if case else {}) | ({"sample": index} if config.sample else {})
-            for combination in itertools.product(*axes.values()):
-                values = follow(fixed | dict(zip(axes, combination)), given, parameters)
-                rows.append({"cell_id": cell_id(values), **named, **values})
-    cells = pd.DataFrame(rows)
-    for p in parameters:
-        if not p.choices:
-            cells[p.name] = cells[p.name].astype(np.float64)
+    cells = _table(list(_rows(config, parameters)), parameters)
     repeated = cells[cells.duplicated("cell_id", keep=False)]
     if len(repeated):
         first = repeated.iloc[0].drop(["cell_id", "case", "sample"], errors="ignore").to_dict()
@@ -66,6 +51,34 @@ def expand(config: SweepConfig, parameters: tuple[Parameter, ...]) -> pd.DataFra
             "grid" if not config.case else "case",
             f"{len(repeated)} cells share their parameter values (e.g. {first}); remove the repeated values or cases",
         )
+    return cells
+
+
+def first(config: SweepConfig, parameters: tuple[Parameter, ...], n: int) -> pd.DataFrame:
+    """The first `n` rows of expand's table, the other cells not built (nor checked for repeats)."""
+    return _table(list(itertools.islice(_rows(config, parameters), n)), parameters)
+
+
+def _rows(config: SweepConfig, parameters: tuple[Parameter, ...]) -> Iterator[dict]:
+    """expand's rows, in order, one at a time."""
+    axes = config.axes()
+    base = defaults(parameters)
+    draws = list(enumerate(config.sample.draws())) if config.sample else [(None, {})]
+    for case in config.case or [None]:
+        for index, drawn in draws:
+            fixed = base | (case.values() if case else {}) | drawn
+            given = set(case.values() if case else {}) | set(drawn) | set(axes)
+            named = ({"case": case.name} if case else {}) | ({"sample": index} if config.sample else {})
+            for combination in itertools.product(*axes.values()):
+                values = follow(fixed | dict(zip(axes, combination)), given, parameters)
+                yield {"cell_id": cell_id(values), **named, **values}
+
+
+def _table(rows: list[dict], parameters: tuple[Parameter, ...]) -> pd.DataFrame:
+    cells = pd.DataFrame(rows)
+    for p in parameters:
+        if not p.choices:
+            cells[p.name] = cells[p.name].astype(np.float64)
     return cells
 
 

@@ -30,6 +30,8 @@ BAD_INPUTS = {
         "sweep tiny.toml --dry-run --set grid.dx={start=-0.1,stop=0.1,num=1000000000}",
         ["tiny.toml: limits.cells: the sweep has 6,000,000,000 cells (dx 1,000,000,000 x dy 3 x controller 2)",
          "more than limits.cells = 1,000,000", "--set limits.cells=6000000000"], None),
+    "a value twice on an axis (a dry run too)": (
+        "sweep tiny.toml --dry-run --set grid.dy=[0.0,0.06,0.0]", ["--set grid.dy: holds 0.0 twice"], None),
     "a step of 1e-12 on an axis": (
         "sweep tiny.toml --set grid.dx={start=0,stop=0.1,step=1e-12}",
         ["limits.cells: the sweep has 600,000,000,006 cells (dx 100,000,000,001 x"], None),

@@ -83,6 +83,19 @@ def test_dry_run_prints_the_plan_and_writes_nothing(fake_sweep, tmp_path, capsys
     assert not (tmp_path / "out").exists()
 
 
+def test_a_dry_run_counts_the_cells_without_building_them(fake_sweep, tmp_path, capsys, monkeypatch):
+    from slidebal import grid
+
+    def built(*args):
+        raise AssertionError("the dry run built the grid")
+
+    monkeypatch.setattr(grid, "expand", built)
+    assert main(sweep_args(fake_sweep, tmp_path / "out", "--dry-run", "--set", "grid.dx={start=-0.1,stop=0.3,num=100000}")) == 0
+    printed = capsys.readouterr().out
+    assert "cells: 600000 = grid dx x100000, dy x3, controller x2; 0 already stored, 600000 to run" in printed
+    assert "... and 599980 more cells" in printed
+
+
 def test_sweep_then_report_from_the_files(fake_sweep, tmp_path, capsys):
     out = tmp_path / "out"
     assert main(sweep_args(fake_sweep, out)) == 0
