@@ -25,7 +25,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 from matplotlib.ticker import MaxNLocator, NullFormatter
 
-from slidebal.errors import InputError
+from slidebal.errors import InputError, first_line
 from slidebal.simulator import CORE_METRICS
 from slidebal.store import CELLS, RESOLVED
 
@@ -63,7 +63,7 @@ def read(folder: pathlib.Path) -> tuple[pd.DataFrame, dict]:
         try:
             cells = reader(path)
         except (OSError, ValueError, UnicodeDecodeError, pyarrow.ArrowException) as e:
-            damaged.append(f"{path}: damaged ({str(e).splitlines()[0] if str(e) else type(e).__name__})")
+            damaged.append(f"{path}: damaged ({first_line(e)})")
             continue
         missing = [c for c in ("cell_id", *CORE_METRICS) if c not in cells]
         if missing:
@@ -85,7 +85,7 @@ def _resolved(path: pathlib.Path) -> dict:
     try:
         resolved = json.loads(path.read_text())
     except (OSError, ValueError) as e:
-        raise InputError(f"{path}: not readable JSON ({e}); delete it (the report then draws on the cells alone), "
+        raise InputError(f"{path}: not readable JSON ({first_line(e)}); delete it (the report then draws on the cells alone), "
                          "or run the sweep into this folder again") from None
     if not isinstance(resolved, dict):
         raise InputError(f"{path}: not a resolved config (a JSON object); delete it, or run the sweep again")

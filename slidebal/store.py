@@ -31,7 +31,7 @@ import pandas as pd
 import pyarrow
 import pyarrow.parquet
 
-from slidebal.errors import InputError
+from slidebal.errors import InputError, first_line
 
 PARTS = "parts"
 CELLS = "cells"
@@ -106,7 +106,7 @@ class ResultStore:
                 if origin is not None and not (isinstance(origin, dict) and {"hash", "origin"} <= set(origin)):
                     raise ValueError(f"its metadata {ORIGIN.decode()} is not an origin record")
             except (OSError, ValueError, KeyError, pyarrow.ArrowException) as e:
-                contents.damaged[path] = f"unreadable: {str(e).splitlines()[0] if str(e) else type(e).__name__}"
+                contents.damaged[path] = f"unreadable: {first_line(e)}"
                 continue
             twice = next((i for i in ids if i in contents.ids), None)
             if twice is not None:
