@@ -81,9 +81,23 @@ class Range(BaseModel):
                 )
         return self
 
+    def count(self) -> int:
+        """How many values, counted without building them."""
+        return self.num if self.num is not None else round((self.stop - self.start) / self.step) + 1
+
     def values(self) -> list[float]:
-        num = self.num if self.num is not None else round((self.stop - self.start) / self.step) + 1
-        return [float(v) for v in np.round(np.linspace(self.start, self.stop, num), DECIMALS)]
+        return [float(v) for v in np.round(np.linspace(self.start, self.stop, self.count()), DECIMALS)]
+
+
+def _folder_name(name: str) -> str:
+    """A name that names a folder (of results/, or of a run's output): one path component."""
+    if "/" in name or "\\" in name or name in (".", ".."):
+        raise ValueError(f"{name!r} is not a folder name (it names the output folder, and would leave "
+                         "results/); use letters, digits, '-' and '_', or give out for the folder")
+    return name
+
+
+FolderName = Annotated[str, Field(min_length=1), pydantic.AfterValidator(_folder_name)]
 
 
 def _axis_kind(value: Any) -> str:
@@ -108,7 +122,7 @@ class Case(BaseModel):
     """A named cell: parameter name -> value (checked against the parameter table in `check`)."""
 
     model_config = ConfigDict(strict=True, extra="allow", allow_inf_nan=False)
-    name: str = Field(min_length=1)
+    name: FolderName
     __pydantic_extra__: dict[str, Any]
 
     def values(self) -> dict[str, Any]:
@@ -182,22 +196,41 @@ def _settings_fields() -> dict[str, Any]:
     return fields
 
 
-SettingsTable = pydantic.create_model("SettingsTable", __config__=_STRICT, **_settings_fields())
+class _SettingsBase(BaseModel):
+    model_config = _STRICT
+
+    @pydantic.model_validator(mode="after")
+    def _one_control_step(self) -> BaseModel:
+        Settings(**self.model_dump()).check()
+        return self
+
+
+SettingsTable = pydantic.create_model("SettingsTable", __base__=_SettingsBase, **_settings_fields())
+
+
+class Limits(BaseModel):
+    """How large a sweep may be (slidebal.limits checks these from counts, before building anything)."""
+
+    model_config = _STRICT
+    cells: int = Field(default=1_000_000, ge=1)  # cells of the sweep (cell ids stay distinct far beyond)
+    steps_per_cell: int = Field(default=1_000_000, ge=1)  # plant steps of one episode (2000 s at 2 ms)
+    hours: float = Field(default=24.0, gt=0)  # [h] estimated time to run, where this machine has measured a rate
 
 
 class SweepConfig(BaseModel):
     """A whole sweep: what varies (grid, case) and what is fixed (everything else)."""
 
     model_config = _STRICT
-    name: str = Field(default="sweep", min_length=1)
+    name: FolderName = "sweep"
     plant: Literal[PLANTS] = "biped"
     backend: Literal[BACKENDS] = "auto"
     batch_size: int = Field(default=256, ge=1)
-    out: str | None = None
+    out: str | None = Field(default=None, min_length=1)
     settings: SettingsTable = Field(default_factory=SettingsTable)
     grid: dict[str, Axis] = Field(default_factory=dict)
     case: list[Case] = Field(default_factory=list)
     sample: Sample | None = None
+    limits: Limits = Field(default_factory=Limits)
 
     # Where each value came from, for error messages: the file, and the keys set by overrides.
     _source: str = pydantic.PrivateAttr("<config>")
@@ -221,6 +254,14 @@ class SweepConfig(BaseModel):
     def axes(self) -> dict[str, list]:
         """Varied parameter name -> its values, in config order."""
         return {name: axis.values() if isinstance(axis, Range) else list(axis) for name, axis in self.grid.items()}
+
+    def sizes(self) -> dict[str, int]:
+        """Varied parameter name -> its number of values, in config order, counted without building them."""
+        return {name: axis.count() if isinstance(axis, Range) else len(axis) for name, axis in self.grid.items()}
+
+    def cell_count(self) -> int:
+        """Cells of the sweep: cases x sampled settings x the grid's product, counted without building them."""
+        return max(1, len(self.case)) * (self.sample.count if self.sample else 1) * math.prod(self.sizes().values())
 
     def fail(self, key: str, problem: str) -> InputError:
         return _fail(self._source, self._overridden, key, problem)
@@ -273,8 +314,11 @@ def load(config: str | pathlib.Path | Mapping, overrides: Mapping[str, Any] = {}
             raw = tomllib.loads(path.read_text())
         except FileNotFoundError:
             raise InputError(f"{source}: no such file; check the path (configs ship in sweeps/)") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise InputError(f"{source}: cannot read ({e}); check the path and its permissions") from None
+        except UnicodeDecodeError as e:
+            raise InputError(f"{source}: not UTF-8 text (byte {e.object[e.start]:#04x} at offset {e.start}); "
+                             "save it as UTF-8") from None
+        except OSError as e:
+            raise InputError(f"{source}: cannot read ({e.strerror}); check the path and its permissions") from None
         except tomllib.TOMLDecodeError as e:
             raise InputError(f"{source}: not valid TOML ({e}); fix the syntax there") from None
         raw.setdefault("name", path.stem)
@@ -315,6 +359,10 @@ def _explain(error: Mapping, key: str) -> str:
         return f"unknown key; remove it or use one of: {', '.join(_known_keys(key))}"
     if kind == "missing":
         return "required; add it"
+    if kind == "model_type" and re.fullmatch(r"sample\.[^.]+", key):
+        return (f"must be a table, a sampled parameter's span, as is every key of [sample] but count and seed "
+                f"(got {got!r}); "
+                f"write e.g. {key.split('.')[1]} = {{low = 0.1, high = 1.0}}, or correct the key's spelling")
     if kind in _TYPE_NAMES:
         return f"must be {_TYPE_NAMES[kind]} (got {got!r}); write {_TYPE_NAMES[kind]}"
     if kind == "finite_number":
@@ -326,8 +374,8 @@ def _explain(error: Mapping, key: str) -> str:
         return f"must be {op} {bound} (got {got!r}); write a {noun} {op} {bound}"
     if kind == "literal_error":
         return f"must be one of {ctx['expected']} (got {got!r}); write one of them"
-    if kind == "too_short":
-        return "must not be empty; list at least one value"
+    if kind in ("too_short", "string_too_short"):
+        return "must not be empty; list at least one value" if kind == "too_short" else "must not be empty; write one"
     if kind == "value_error":
         return str(ctx.get("error", error["msg"]))
     return f"{error['msg']} (got {got!r})"
@@ -335,7 +383,7 @@ def _explain(error: Mapping, key: str) -> str:
 
 def _known_keys(key: str) -> list[str]:
     parent = key.rsplit(".", 1)[0] if "." in key else ""
-    model = {"": SweepConfig, "settings": SettingsTable}.get(parent, Span if parent.startswith("sample.") else Range)
+    model = {"": SweepConfig, "settings": SettingsTable, "limits": Limits}.get(parent, Span if parent.startswith("sample.") else Range)
     return list(model.model_fields)
 
 
@@ -348,8 +396,12 @@ def check(config: SweepConfig, parameters: tuple[Parameter, ...], plant: str) ->
             raise config.fail(f"grid.{name}", f"unknown parameter of plant {plant!r}; use one of: {known}")
         if isinstance(axis, Range) and table[name].choices:
             raise config.fail(f"grid.{name}", f"is categorical; list its values, e.g. {list(table[name].choices)}")
+        seen = set()
         for value in config.axes()[name]:
             _check_value(config, f"grid.{name}", table[name], value)
+            if value in seen:
+                raise config.fail(f"grid.{name}", f"holds {value!r} twice, which would make two cells alike; give each value once")
+            seen.add(value)
     names = [case.name for case in config.case]
     for i, case in enumerate(config.case):
         if case.name in names[:i]:

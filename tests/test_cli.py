@@ -83,6 +83,19 @@ def test_dry_run_prints_the_plan_and_writes_nothing(fake_sweep, tmp_path, capsys
     assert not (tmp_path / "out").exists()
 
 
+def test_a_dry_run_counts_the_cells_without_building_them(fake_sweep, tmp_path, capsys, monkeypatch):
+    from slidebal import grid
+
+    def built(*args):
+        raise AssertionError("the dry run built the grid")
+
+    monkeypatch.setattr(grid, "expand", built)
+    assert main(sweep_args(fake_sweep, tmp_path / "out", "--dry-run", "--set", "grid.dx={start=-0.1,stop=0.3,num=100000}")) == 0
+    printed = capsys.readouterr().out
+    assert "cells: 600000 = grid dx x100000, dy x3, controller x2; 0 already stored, 600000 to run" in printed
+    assert "... and 599980 more cells" in printed
+
+
 def test_sweep_then_report_from_the_files(fake_sweep, tmp_path, capsys):
     out = tmp_path / "out"
     assert main(sweep_args(fake_sweep, out)) == 0
@@ -156,3 +169,18 @@ def test_bench_parts_pass_their_arguments_through(monkeypatch):
     qp = fake_module(monkeypatch, "slidebal.qp.bench")
     assert main(["bench", "qp", "--batch", "64", "--json", "x"]) == 0
     assert qp.calls == [["--batch", "64", "--json", "x"]]
+
+
+def test_a_reader_that_stops_early_gets_no_traceback(fake_sweep, tmp_path):
+    """`slidebal sweep --dry-run | head`: the pipe is closed before the plan is printed."""
+    import os
+    import subprocess
+
+    from conftest import REPO
+
+    command = [sys.executable, "-m", "slidebal", "sweep", str(fake_sweep), "--out", str(tmp_path / "out"), "--dry-run"]
+    process = subprocess.Popen(command, cwd=REPO, env=os.environ | {"PYTHONPATH": str(REPO)},
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process.stdout.close()  # long before the plan is printed: the interpreter is still starting
+    err = process.stderr.read()
+    assert process.wait() == 0 and err == "", err
