@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from slidebal.qp import bench
+from slidebal.sim import qp_stress
 
 KEYS = {"part", "device", "batch", "dtype", "rate", "compile_s", "wall_s", "iterations", "converged_fraction"}
 
@@ -52,6 +53,23 @@ def test_episode_problems_are_the_controllers_own_qps_with_its_options(monkeypat
                           "--reference-count", "2"])
     assert [r["problems"] for r in records] == ["episode", "episode"]
     assert records[0]["options"] == episode.QP_OPTIONS and records[0]["converged_fraction"] == 1.0
+
+
+def test_state_problems_are_distinct_controller_qps_with_every_status_counted(monkeypatch):
+    """--problems states (the QP stress of sim/qp_stress.py): as many distinct QPs as the largest
+    batch, the controller's at perturbed states of the episodes; each JAX record counts its solves
+    per status and the controller's non-finite answers (none)."""
+    monkeypatch.setattr(bench, "EPISODE_SECONDS", 0.01)  # 5 control steps per case
+    built = []
+    state_qps = qp_stress.state_qps
+    monkeypatch.setattr(qp_stress, "state_qps", lambda *args: built.append(state_qps(*args)) or built[-1])
+    records = bench.measure(["--problems", "states", "--solver", "ipm", "--batches", "4", "9", "--dtypes", "float64",
+                             "--repeats", "1", "--reference-count", "3"])
+    assert [r["problems"] for r in records] == ["states"] * 3
+    for record in records[:2]:
+        assert sum(record["statuses"].values()) == record["batch"] and record["nonfinite"] == 0
+        assert record["fallbacks"] == record["batch"] - record["statuses"]["SOLVED"]
+    assert len(built) == 1 and len(np.unique(built[0].q, axis=0)) == 9
 
 
 @pytest.mark.parametrize("flag", ["--block", "--warps"])

@@ -4,7 +4,11 @@ rows of G, 24 bounds; the controller's own QP now has 39 rows), or with
 --problems episode on the QPs the sliding controller really builds (slidebal.sim: the condensed
 QPs of cpu episodes of the paper's three cases, EPISODE_SECONDS each, repeated to fill the batch;
 solved with the controller's options, episode.QP_OPTIONS). Those are worse conditioned than the
-random ones (docs/benchmarks.md, "The controller's own QPs").
+random ones (docs/benchmarks.md, "The controller's own QPs"). --problems states is the stress test
+of sim/qp_stress.py: as many distinct QPs as the largest batch, each the controller's at a state
+of those episodes with its hinge angles and speeds perturbed. Every JAX record counts the solves
+per status and the answers the controller would act on (its fallback, controllers/qp_fallback.py)
+that are not finite.
 
 JAX: one jit per (batch, dtype) of the solver chosen, solve_qp (interior point with early exit,
 "ipm"), solve_qp_fixed (fixed iterations, batch-minor, "fixed") or solve_qp_pallas (the same
@@ -18,6 +22,8 @@ lines and returns them; `main` (the command, `slidebal bench qp`) returns its ex
     python -m slidebal.qp.bench --solver pallas --batches 262144 --dtypes float32 --reference-count 0
     python -m slidebal.qp.bench --solver pallas --block 32 128 --warps 1 4 --batches 262144 --dtypes float32
     python -m slidebal.qp.bench --problems episode --solver fixed --batches 262144 --dtypes float32
+    python -m slidebal.qp.bench --problems states --solver fixed --batches 1000000 --dtypes float64 \
+        --repeats 1 --reference-count 0
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ import time
 import jax
 import numpy as np
 
+from slidebal.controllers import qp_fallback
 from slidebal.qp.fixed import solve_qp_fixed
 from slidebal.qp.pallas import solve_qp_pallas
 from slidebal.qp.random_qp import controller_qps
@@ -61,7 +68,7 @@ def episode_qps() -> QP:
 
 
 def _problems(kind: str, batch: int, dtype: str, seed: int, recorded: QP | None) -> QP:
-    """`batch` QPs of `dtype`: random ones, or the recorded episode QPs repeated in order."""
+    """`batch` QPs of `dtype`: random ones, or the recorded (episode, states) QPs repeated in order."""
     if kind == "random":
         return controller_qps(np.random.default_rng(seed), batch, dtype)
     rows = np.arange(batch) % len(recorded.q)
@@ -78,7 +85,9 @@ def controller_options(solver: str) -> dict:
 def bench_jax(qp: QP, dtype: str, repeats: int = 5, solver: str = "ipm", problems="random", **options) -> dict:
     """Solves per second of the jitted SOLVERS[solver] on the batch `qp` of `dtype` (_problems,
     of kind `problems`). `iterations` in the record is the mean count of steps taken (for "fixed"
-    and "pallas": until solved)."""
+    and "pallas": until solved); statuses, fallbacks and nonfinite: qp_stress.counts."""
+    from slidebal.sim import qp_stress
+
     batch = len(qp.q)
     with jax.enable_x64(dtype == "float64"):
         qp = jax.device_put(qp)
@@ -92,7 +101,8 @@ def bench_jax(qp: QP, dtype: str, repeats: int = 5, solver: str = "ipm", problem
             jax.block_until_ready(solve(qp))
             walls.append(time.perf_counter() - start)
         wall_s = min(walls)
-        return dict(part="qp", solver=f"jax-{solver}", problems=problems, options=options, device=_device_kind(),
+        qddot, fallback = jax.jit(jax.vmap(qp_fallback.qddot))(qp, solution.x, solution.converged)
+        return qp_stress.counts(solution.status, qddot, fallback) | dict(part="qp", solver=f"jax-{solver}", problems=problems, options=options, device=_device_kind(),
                     batch=batch, dtype=dtype,
                     rate=batch / wall_s, compile_s=compile_s, wall_s=wall_s,
                     iterations=float(np.mean(solution.iterations)),
@@ -121,6 +131,11 @@ def iter_bench(batches=(1, 16, 256, 4096, 65536), dtypes=("float32", "float64"),
     recorded = None
     if problems == "episode":
         recorded, options = episode_qps(), controller_options(solver) | options
+    if problems == "states":
+        from slidebal.sim import qp_stress
+
+        recorded = qp_stress.state_qps(max(batches), EPISODE_SECONDS, EPISODE_CASES, seed)
+        options = controller_options(solver) | options
     for dtype in dtypes:
         for batch in batches:
             qp = _problems(problems, batch, dtype, seed, recorded)
@@ -165,8 +180,9 @@ def measure(argv=None) -> list[dict]:
                              "each of --warps)")
     parser.add_argument("--warps", type=int, nargs="+", default=None,
                         help="solve_qp_pallas's warps per program (default: its own)")
-    parser.add_argument("--problems", choices=["random", "episode"], default="random",
-                        help="random QPs of the controller's shape, or the controller's own from cpu episodes")
+    parser.add_argument("--problems", choices=["random", "episode", "states"], default="random",
+                        help="random QPs of the controller's shape, the controller's own from cpu episodes, or "
+                             "its own at perturbed states of those episodes (as many as the largest batch)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="append records as JSON lines to this path")
     args = parser.parse_args(argv)

@@ -4,7 +4,10 @@ A control step is split around the QP solve so that the jax backend can call the
 solver and the cpu backend Clarabel with the same arithmetic on either side:
 
     prepare(ctx, kin, dyn, q)                   -> Problem, condensed QP
-    finish(ctx, problem, qp, qddot, solved, state, q, qdot) -> torques, controller state, step info
+    finish(ctx, problem, qp, x, solved, state, q, qdot) -> torques, controller state, step info
+
+`finish` acts on the solver's x where it reports it solved, else on a defined fallback
+(controllers/qp_fallback.py); the metric qp_unsolved counts the steps that took it.
 
 Metrics are a running accumulator (`Tally`) updated from a per-step `Observation` of the plant.
 """
@@ -18,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from slidebal import dynamics, fri, kinematics, outputs, plant, posture
-from slidebal.controllers import sliding, static_jacobian
+from slidebal.controllers import qp_fallback, sliding, static_jacobian
 from slidebal.controllers.qp_problem import Problem
 from slidebal.params import BipedParams
 from slidebal.qp import unrolled
@@ -151,12 +154,14 @@ class StepInfo(NamedTuple):
     ycont: jax.Array  # (12,) output accelerations: the QP's (sliding), the model's for the torques (static)
     slack: jax.Array  # (12,) zero for the static controller
     tau: jax.Array  # (n,) [N m] to the plant
-    qp_unsolved: jax.Array  # () bool: the sliding controller acted on a QP iterate its solver did not call solved
+    qp_unsolved: jax.Array  # () bool: the sliding controller's QP solve did not succeed; it took qp_fallback's
     y: jax.Array  # (12,) the outputs at the step's start (controller model)
 
 
-def finish(ctx: Context, pr: Problem, qp, qddot, solved, state: sliding.SlidingState, q, qdot, dt):
-    """solved: () bool, whether the QP solver reported qddot solved."""
+def finish(ctx: Context, pr: Problem, qp, x, solved, state: sliding.SlidingState, q, qdot, dt):
+    """x: (n,) the QP solver's answer, solved: () bool its verdict; the sliding controller acts on
+    x, or where the solve did not succeed on the fallback of qp_fallback (finite in every case)."""
+    qddot, fallback = qp_fallback.qddot(qp, x, solved)
     cmd, next_state = sliding.finish(pr, qp, qddot, state, q, qdot, ctx.sliding, dt)
     # The static controller's ankle clip keeps its static CoP in the sliding QP's shrunk polygon: the
     # same margin from the sole's edges for both controllers.
@@ -170,7 +175,7 @@ def finish(ctx: Context, pr: Problem, qp, qddot, solved, state: sliding.SlidingS
     # controller's QP, solved in a mixed batch anyway, is not its).
     ycont = jnp.where(ctx.use_static, unrolled.matmul(pr.out.Psi, qddot_model) + pr.out.Psi_const, cmd.ycont)
     slack = jnp.where(ctx.use_static, 0.0, cmd.slack)
-    return tau, next_state, StepInfo(fri_xy, fz, pr.yddot_des, ycont, slack, tau, ~ctx.use_static & ~solved, pr.out.y)
+    return tau, next_state, StepInfo(fri_xy, fz, pr.yddot_des, ycont, slack, tau, ~ctx.use_static & fallback, pr.out.y)
 
 
 class Observation(NamedTuple):
@@ -205,7 +210,7 @@ class Tally(NamedTuple):
     slack_until: jax.Array  # () [s] last time the COM acceleration slack exceeded SLACK_TOLERANCE
     min_fri_margin: jax.Array  # () [m]
     min_model_fz: jax.Array  # () [N]
-    qp_unsolved: jax.Array  # () int32 control steps
+    qp_unsolved: jax.Array  # () int32 control steps that took the QP fallback (StepInfo.qp_unsolved)
     min_cop_margin: jax.Array  # () [m]
     slack_integral: jax.Array  # () integral of |slack|^2 dt [(m/s^2)^2 s]
     torque_integral: jax.Array  # () integral of |tau|^2 dt [N^2 m^2 s]

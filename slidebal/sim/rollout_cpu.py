@@ -76,10 +76,18 @@ def _solve(qp, elastic):
     return np.asarray(relaxed.x), bool(relaxed.converged)
 
 
+class Step(NamedTuple):
+    """One control step as `episode_cpu` logs it (float64 NumPy arrays)."""
+
+    qpos: np.ndarray  # (19,) the plant's state at the step's start
+    qvel: np.ndarray  # (18,)
+    qp: QP  # the condensed QP the sliding controller built from it
+
+
 def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), keep_trace: bool = False,
-                qp_log: list | None = None):
+                step_log: list | None = None):
     """One episode; cell maps parameter names to scalars. Returns (metrics dict, Trace or None).
-    qp_log: a list to append each control step's condensed QP to (QP of float64 NumPy arrays)."""
+    step_log: a list to append each control step's Step to."""
     p = dataclasses.replace(p, timestep=settings.sim_dt)
     with jax.enable_x64(True):
         fn = episode_functions(p)
@@ -102,8 +110,8 @@ def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), 
             kin, dyn = capi.evaluate(cm, cd, q, qdot)
             here = fn.anchored(ctx, d.qpos)
             pr, qp = fn.prepare(here, kin, dyn, q)
-            if qp_log is not None:
-                qp_log.append(QP(*(None if a is None else np.asarray(a) for a in qp)))
+            if step_log is not None:
+                step_log.append(Step(d.qpos.copy(), d.qvel.copy(), QP(*(None if a is None else np.asarray(a) for a in qp))))
             x, solved = _solve(qp, fn.elastic)
             tau, state, info = fn.finish(here, pr, qp, x, solved, state, q, qdot, dt)
             d.ctrl[:] = np.asarray(tau)
@@ -191,5 +199,5 @@ def recorded_qps(cells: list[dict], settings: Settings, p: BipedParams = BipedPa
     its fall), stacked: a QP of (B, ...) float64 NumPy arrays."""
     log = []
     for c in cells:
-        episode_cpu(c, settings, p, qp_log=log)
-    return QP(*(None if log[0][k] is None else np.stack([qp[k] for qp in log]) for k in range(len(QP._fields))))
+        episode_cpu(c, settings, p, step_log=log)
+    return QP(*(None if log[0].qp[k] is None else np.stack([s.qp[k] for s in log]) for k in range(len(QP._fields))))
