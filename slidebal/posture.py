@@ -27,14 +27,15 @@ ROLL, PITCH, KNEE, HIP_FLEX, HIP_ADD = 0, 1, 2, 3, 4  # stance joint indices (pa
 NEWTON_STEPS = 12
 
 
-def _com_xy(chain, q):
+def com_xy(chain, q):
+    """(2,) [m] the whole-body COM's ground projection at joint angles q (n,)."""
     com = kinematics.link_coms(chain, kinematics.forward(chain, q))
     return matmul(chain.mass / jnp.sum(chain.mass), com[:, :2])
 
 
 def _solve_ankle(chain, q_of_ankle, target, ankle0):
     """Newton iterations on the ankle (roll, pitch) so that COM xy = target (2,) [m]."""
-    residual = lambda a: _com_xy(chain, q_of_ankle(a)) - target  # noqa: E731
+    residual = lambda a: com_xy(chain, q_of_ankle(a)) - target  # noqa: E731
 
     def newton(_, a):
         return a - jnp.linalg.solve(jax.jacfwd(residual)(a), residual(a))

@@ -30,7 +30,7 @@ import pandas as pd
 
 import slidebal
 import slidebal.workers
-from slidebal import config, figures, run_output
+from slidebal import config, figures, initial_state, run_output
 from slidebal.config import parse_assignment
 from slidebal.errors import InputError
 from slidebal.outputs import NAMES
@@ -160,10 +160,23 @@ def plan(args: argparse.Namespace) -> tuple[list[Case], pathlib.Path]:
         raise InputError(f"--duration {duration}: {e}") from None
     cases = [Case(label, checked("dx", dx, f"--dx {dx}"), checked("dy", dy, f"--dy {dy}"), controllers,
                   fixed_parameters(cfg) | own | overrides, backend, settings) for label, dx, dy, own in places]
+    for case in cases:
+        _check_start(case, f"--dx {case.dx:g} --dy {case.dy:g}" if args.case is None
+                     else f"{cfg.source}: case {case.label!r} (dx {case.dx:g} m, dy {case.dy:g} m)")
     name = "paper" if args.case is not None and "all" in args.case else "_".join(c.label for c in cases)
     out = pathlib.Path(args.out if args.out is not None else f"results/run-{name}")
     run_output.check(out)
     return cases, out
+
+
+def _check_start(case: Case, where: str) -> None:
+    """InputError unless the case's initial posture is possible (initial_state.problem)."""
+    lean = cell.LEANS[int(case.cell(case.controllers[0])["lean"])]
+    found = initial_state.problem(case.dx, case.dy, lean == "upright")
+    if found is not None:
+        rigid = lean == "upright" and initial_state.problem(case.dx, case.dy, False) is None
+        raise InputError(f"{where}, lean = {lean}: impossible initial posture: {found}; give a smaller displacement"
+                         + (", or --set lean=rigid (which reaches it)" if rigid else ""))
 
 
 def _episode_cpu(job):

@@ -52,6 +52,15 @@ BAD_INPUTS = {
         "run --case all --config nocase.toml --backend cpu",
         ["--case all: nocase.toml has no [[case]]; add one there, or give --dx and --dy"],
         lambda f: (f / "nocase.toml").write_text("[settings]\nduration = 0.1\n")),
+    "run: an impossible initial posture (upright lean into the floor)": (
+        "run --dx 0.5 --dy 0.5 --set lean=upright --backend cpu",
+        ["--dx 0.5 --dy 0.5, lean = upright: impossible initial posture: the lean puts the COM above (0.5, 0.467) m, "
+         "not (0.5, 0.5), and swing_foot_geom starts 819 mm inside the floor",
+         "give a smaller displacement, or --set lean=rigid (which reaches it)"], None),
+    "run: a rigid lean that puts the swing foot in the floor": (
+        "run --dx -0.5 --dy -0.5 --backend cpu",
+        ["--dx -0.5 --dy -0.5, lean = rigid: impossible initial posture: swing_foot_contact3 starts 71 mm inside the "
+         "floor; give a smaller displacement"], None),
     "sweep --out ''": (["sweep", "tiny.toml", "--out", ""], ["--set out: must not be empty"], None),
     "run --out ''": (["run", "--dx", "0", "--dy", "0", "--backend", "cpu", "--out", ""],
                      ["--out '.': is the working folder or one above it"], None),
