@@ -117,3 +117,8 @@ def test_bad_inputs_exit_2_naming_the_key_and_write_nothing(name, tmp_path, monk
         assert words in err
     assert _files(tmp_path) == before, "bad input wrote or changed files"
     assert sorted(os.listdir(tmp_path)) == sorted({p.split("/")[0] for p in before}), "bad input made a folder"
+
+
+def test_the_docs_table_lists_every_bad_input():
+    doc = (pathlib.Path(__file__).parents[1] / "docs" / "bad_inputs.md").read_text()
+    assert [name for name in BAD_INPUTS if f"\n| {name} | " not in doc] == []
