@@ -2,7 +2,7 @@
 
 from slidebal import _jax_setup  # noqa: F401  (precision and compilation cache, before any jit)
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 
 def sweep(config, **overrides):

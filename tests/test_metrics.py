@@ -42,11 +42,11 @@ def test_foot_slip_and_yaw_equal_the_free_joints_excursion():
 @pytest.mark.parametrize("controller", [0.0, 1.0])
 def test_model_ground_force_is_the_least_the_trace_holds(controller):
     """min_model_fz is the least of the model's vertical ground force over the live steps of the
-    combined case (cpu, 0.06 s, every step traced); for the sliding controller (0) it is the QP's
-    floor F_z >= support_load * weight or above; the static one (1) falls at 0.044 s, and from the
+    combined case (cpu, 0.12 s, every step traced); for the sliding controller (0) it is the QP's
+    floor F_z >= support_load * weight or above; the static one (1) falls at 0.09 s (its foot lifts), and from the
     fall on the metric no longer follows the trace."""
     c = cell.scalars(dict(dx=0.2, dy=0.06, controller=controller))
-    settings = Settings(duration=0.06, trace_every=1)
+    settings = Settings(duration=0.12, trace_every=1)
     p = dataclasses.replace(BipedParams(), timestep=settings.sim_dt)
     metrics, trace = rollout_cpu.episode_cpu(c, settings, p, keep_trace=True)
     live = trace.t <= (metrics["fall_time"] if metrics["fell"] else np.inf) + 1e-9
