@@ -169,6 +169,10 @@ def execute(
     Which cells remain is decided again under the folder's lock: another run may have stored some
     since `plan`."""
     settings = plan.config.simulator_settings()
+    if ray_address:  # refused before the folder is made
+        from slidebal.ray_backend import require_ray
+
+        require_ray()
     with plan.store.writing() as store:
         if plan.restart:
             store.clear()

@@ -19,7 +19,8 @@ from slidebal.grid import Batch
 from slidebal.simulator import Settings, Simulator
 
 
-def _ray():
+def require_ray():
+    """The ray module, or an InputError saying how to install it."""
     try:
         import ray
     except ImportError:
@@ -47,7 +48,7 @@ def run_on_ray(
 ) -> Iterator[tuple[Batch, dict[str, np.ndarray], str]]:
     """Connect now (so a bad address fails before anything is written), then run batches as Ray
     tasks as the result is iterated; `backend` may be 'auto' (each worker resolves it)."""
-    ray = _ray()
+    ray = require_ray()
     if not ray.is_initialized():
         try:
             ray.init(address=None if address == "local" else address)

@@ -4,7 +4,7 @@ paper's panels.
     slidebal run --case lateral                    # a [[case]] of sweeps/paper.toml
     slidebal run --case all --backend cpu          # all three: the paper's Figs. 2-5
     slidebal run --dx 0.2 --dy 0.06 --controller sliding --set com_kp=60
-    slidebal run --case all --config sweeps/paper_fast_slack.toml   # its cases, with its fixed parameters
+    slidebal run --case all --config my_cases.toml  # a config's cases, with its fixed parameters
 
 --config takes the cases, the fixed parameters (one-value [grid] axes, and what a case sets
 besides dx and dy) and the [settings] of a sweep config; --set, --duration and --controller

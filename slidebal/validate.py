@@ -38,6 +38,11 @@ KINEMATICS_TOLERANCE = 1e-8  # max |jax - C| per field, relative to max(1, max |
 COM_TOLERANCE_MM = 5.0  # [mm] COM trajectory deviation over the first COM_WINDOW
 COM_WINDOW = 1.0  # [s]
 QP_CELL = dict(dx=0.1, dy=0.04)  # [m] a disturbance that makes the QP work
+# The QP weights of slidebal 0.1, which float32 solves at QP_CELL; the shipped ones (docs/paper_claims.md)
+# it does not: their float32 QP check fails (MAX_ITER), and float32 runs of them leave 6 % of the
+# control steps unsolved (the 41 x 41 basin on an H100).
+FLOAT32_WEIGHTS = dict(slack_weight_com=1e4, slack_weight_height=1000.0, slack_weight_roll=40.0,
+                       slack_weight_pitch=1000.0, slack_weight_swing=1.0, torque_weight=1e-4)
 QP_STEPS = (10, 25)  # plant steps into the episode after which QPs are taken (besides the initial posture)
 EPISODE_CASES = ((0.0, 0.07), (0.23, 0.0), (0.2, 0.06))  # [m] the paper's lateral, forward, combined (sweeps/paper.toml)
 PLANT_STEPS = 300
@@ -68,15 +73,15 @@ def _episode_states(cell_: dict, steps, settings: Settings):
     return [(q[k - 1], (q[k] - q[k - 1]) / settings.sim_dt) for k in steps]
 
 
-def check_qp(dtype: str = "float64", steps=QP_STEPS) -> Check:
+def check_qp(dtype: str = "float64", steps=QP_STEPS, cell_values=QP_CELL) -> Check:
     """JAX `solve_qp` in `dtype`, with the controller's options (episode.QP_OPTIONS), vs Clarabel
-    (float64) on the sliding controller's QP at the initial posture (at rest) and after each
-    number of plant steps of a cpu episode."""
+    (float64) on the sliding controller's QP of the cell `cell_values` (the defaults elsewhere) at
+    the initial posture (at rest) and after each number of plant steps of a cpu episode."""
     from slidebal.sim.rollout_cpu import episode_functions
 
     settings = Settings()
     p = dataclasses.replace(BipedParams(), timestep=settings.sim_dt)
-    cell_ = cell.scalars(QP_CELL | dict(controller=cell.CONTROLLERS.index("sliding")))
+    cell_ = cell.scalars(cell_values | dict(controller=cell.CONTROLLERS.index("sliding")))
     cm = model.controller_model(p)
     cd = mujoco.MjData(cm)
     objective_gaps, x_gaps = [], []

@@ -160,12 +160,12 @@ def test_elastic_mode_agrees_with_solve_qp_fixed(problems):
 
 
 def test_the_controllers_own_qps_agree_with_solve_qp_fixed(monkeypatch):
-    """The QPs the sliding controller builds in cpu episodes of the three paper cases (39 rows of
+    """The QPs the sliding controller builds in cpu episodes of the three paper cases (48 rows of
     G, padded to 64 in the kernel), with the controller's options (elastic, unscaled, 20
     iterations): the kernel's statuses, iteration counts and x are solve_qp_fixed's."""
     monkeypatch.setattr(bench, "EPISODE_SECONDS", 0.02)  # 10 control steps per case
     qp, options = bench.episode_qps(), bench.controller_options("pallas")
-    assert qp.G.shape[1:] == (39, 12)
+    assert qp.G.shape[1:] == (48, 12)
     kernel = jax.jit(lambda qp: solve_qp_pallas(*_args(qp), block=32, interpret=True, **options))
     reference = jax.jit(lambda qp: solve_qp_fixed(*_args(qp), **options))
     a, b = _numpy(kernel(qp)), _numpy(reference(qp))

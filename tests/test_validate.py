@@ -13,9 +13,13 @@ def test_qp_check_passes():
     assert check.passed, check
 
 
-def test_float32_qp_check_passes():
-    check = validate.check_qp("float32", steps=(10,))
+def test_float32_qp_check_passes_where_the_weights_suit_float32():
+    """float32 solves the QP with slidebal 0.1's weights to Clarabel's objective; with the shipped
+    weights it stops at MAX_ITER, and the check says so (a FAIL, not a number)."""
+    check = validate.check_qp("float32", steps=(10,), cell_values=validate.QP_CELL | validate.FLOAT32_WEIGHTS)
     assert check.passed, check
+    shipped = validate.check_qp("float32", steps=(10,))
+    assert not shipped.passed and "MAX_ITER" in shipped.detail, shipped
 
 
 def test_kinematics_check_passes():

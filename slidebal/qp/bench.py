@@ -1,6 +1,6 @@
 """Throughput benchmark of the batched JAX QP solvers against Clarabel, on random QPs of the
 condensed controller shape the benchmark is specified on (random_qp.controller_qps: n = 12, 29
-rows of G, 24 bounds; the controller's own QP now has 39 rows), or with
+rows of G, 24 bounds; the controller's own QP now has 48 rows), or with
 --problems episode on the QPs the sliding controller really builds (slidebal.sim: the condensed
 QPs of cpu episodes of the paper's three cases, EPISODE_SECONDS each, repeated to fill the batch;
 solved with the controller's options, episode.QP_OPTIONS). Those are worse conditioned than the

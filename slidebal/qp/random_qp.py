@@ -31,6 +31,6 @@ def random_qp(rng: np.random.Generator, n: int, m: int, p: int = 0, *, batch: tu
 def controller_qps(rng: np.random.Generator, batch: int, dtype="float64") -> QP:
     """`batch` QPs of the condensed controller shape the QP benchmark is specified on: n = 12, 29
     rows of G, 24 bounds, no equalities (the controller's QP has since grown friction and swing-sole
-    rows, 39 rows of G: qp_problem.py; `bench --problems episode` solves those)."""
+    rows, 48 rows of G: qp_problem.py; `bench --problems episode` solves those)."""
     qp = random_qp(rng, n=12, m=29, batch=(batch,))
     return QP(*[None if a is None else a.astype(dtype) for a in qp])
