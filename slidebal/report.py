@@ -1,8 +1,11 @@
 """The report of a sweep folder, rebuilt from its files alone (cells.parquet or cells.csv, and
 config.resolved.json if present): PNG figures and a one-page report.html.
 
-- basin.png: success rate over dx x dy, one panel per controller, the support polygon drawn on,
-  with each panel's basin area [m^2] (success rate x cell area, summed) and the sliding/static ratio;
+- basin.png: success rate over dx x dy, one panel per controller, the support polygon (dashed) and
+  the capture bound (dotted: slidebal.capture, how far past each edge a recovery from rest is
+  physically possible) drawn on, with each panel's basin area [m^2] (success rate x cell area,
+  summed), the sliding/static ratio, and per panel how far past each edge it recovers, also as a
+  share of the bound;
 - settle_time.png: mean settle time of the successful cells over dx x dy, same panels;
 - outcome.png (cells with an outcome column): each dx x dy cell's most frequent outcome (recovered,
   fell, unsettled, posture, legs_collided, foot_slipped; a fall's cause left out), same panels;
@@ -16,6 +19,7 @@ config.resolved.json if present): PNG figures and a one-page report.html.
 
 from __future__ import annotations
 
+import functools
 import html
 import json
 import pathlib
@@ -51,6 +55,51 @@ def support_polygon() -> tuple[float, float, float, float]:
     except ImportError:
         return (-0.046, 0.220, -0.048, 0.048)
     return BipedParams().support_polygon()
+
+
+@functools.cache
+def capture_bound():
+    """slidebal.capture.bound() of the biped: how far past each sole edge a recovery from rest is
+    physically possible [m]; None where MuJoCo does not import."""
+    try:
+        from slidebal import capture
+    except ImportError:
+        return None
+    return capture.bound()
+
+
+def _draw_limits(ax, bound) -> None:
+    """The sole (dashed) and, where known, the capture bound around it (dotted) on a dx x dy map."""
+    x_min, x_max, y_min, y_max = support_polygon()
+    ax.add_patch(Rectangle((x_min, y_min), x_max - x_min, y_max - y_min, fill=False, ec="white", lw=1.5, ls="--"))
+    if bound is not None:
+        x0, x1, y0, y1 = x_min - bound.heel, x_max + bound.toe, y_min - bound.swing, y_max + bound.stance
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="white", lw=1.2, ls=":"))
+
+
+LIMITS = "dashed: the sole; dotted: the capture bound (docs/capture_bound.md)"
+
+
+def reach_past_edges(cells: pd.DataFrame) -> dict[str, tuple[float, float, float, float]]:
+    """Panel name -> how far past the toe, heel, stance-side and swing-side edges [m] its farthest
+    successful displacement lies (negative: inside that edge; NaN: no success)."""
+    x_min, x_max, y_min, y_max = support_polygon()
+    reach = {}
+    for name, group in _panels(cells):
+        won = group[group["success"].astype(bool)]
+        reach[name] = ((won[MAP[0]].max() - x_max, x_min - won[MAP[0]].min(), won[MAP[1]].max() - y_max,
+                        y_min - won[MAP[1]].min()) if len(won) else (np.nan,) * 4)
+    return reach
+
+
+def _reach_note(name: str, reach, bound) -> str:
+    cm = "/".join(f"{100 * r:+.1f}" for r in reach)
+    if bound is None:
+        return f"{name}: farthest recovery past the toe/heel/stance/swing-side edge {cm} cm"
+    share = "/".join(f"{max(r, 0.0) / b:.0%}" for r, b in zip(reach, bound))  # 0 %: none past that edge
+    limit = "/".join(f"{100 * b:.1f}" for b in bound)
+    return (f"{name}: farthest recovery past the toe/heel/stance/swing-side edge {cm} cm, "
+            f"of the capture bound's {limit} cm: {share}")
 
 
 def read(folder: pathlib.Path) -> tuple[pd.DataFrame, dict]:
@@ -188,14 +237,14 @@ def _map_figure(cells: pd.DataFrame, metric: str, title: str, units: dict, color
     panels = _panels(cells.assign(**{metric: cells[metric].astype(float)}))
     figure = Figure(figsize=(4.2 * len(panels) + 1, 4), layout="constrained")
     axes = figure.subplots(1, len(panels), squeeze=False)[0]
-    x_min, x_max, y_min, y_max = support_polygon()
+    bound = capture_bound()
     for ax, (name, group) in zip(axes, panels):
         xs, ys, values = _map(group, metric)
         mesh = ax.pcolormesh(_edges(xs), _edges(ys), values, vmin=0, vmax=vmax, cmap="viridis")
-        ax.add_patch(Rectangle((x_min, y_min), x_max - x_min, y_max - y_min, fill=False, ec="white", lw=1.5, ls="--"))
+        _draw_limits(ax, bound)
         ax.set(title=name, xlabel=_label(MAP[0], units), ylabel=_label(MAP[1], units), aspect="equal")
     figure.colorbar(mesh, ax=list(axes), label=color_label)
-    figure.suptitle(title)
+    figure.suptitle(f"{title}\n{LIMITS}", fontsize="medium")
     return figure
 
 
@@ -212,16 +261,16 @@ def _outcome_figure(cells: pd.DataFrame, units: dict) -> Figure:
     axes = figure.subplots(1, len(panels), squeeze=False)[0]
     colors = [OUTCOME_COLORS.get(k, "#bcbd22") for k in kinds]
     cmap = matplotlib.colors.ListedColormap(colors)
-    x_min, x_max, y_min, y_max = support_polygon()
+    bound = capture_bound()
     for ax, (name, group) in zip(axes, panels):
         table = group.groupby(list(MAP))[OUTCOME].agg(lambda v: v.mode().iloc[0]).unstack(MAP[0])
         xs, ys = table.columns.to_numpy(float), table.index.to_numpy(float)
         ax.pcolormesh(_edges(xs), _edges(ys), table.to_numpy(float), cmap=cmap, vmin=-0.5, vmax=len(kinds) - 0.5)
-        ax.add_patch(Rectangle((x_min, y_min), x_max - x_min, y_max - y_min, fill=False, ec="white", lw=1.5, ls="--"))
+        _draw_limits(ax, bound)
         ax.set(title=name, xlabel=_label(MAP[0], units), ylabel=_label(MAP[1], units), aspect="equal")
     handles = [Rectangle((0, 0), 1, 1, color=c) for c in colors]
     figure.legend(handles, kinds, loc="outside right upper", title="outcome")
-    figure.suptitle("outcome of each cell (most frequent where several share a displacement)")
+    figure.suptitle(f"outcome of each cell (most frequent where several share a displacement)\n{LIMITS}", fontsize="medium")
     return figure
 
 
@@ -294,6 +343,8 @@ def build_report(folder: pathlib.Path) -> pathlib.Path:
         )
         if OUTCOME in cells:
             figures["outcome.png"] = _outcome_figure(cells, units)
+        bound = capture_bound()
+        notes += [_reach_note(name, reach, bound) for name, reach in reach_past_edges(cells).items()]
         areas = basin_areas(cells)
         if all(name in areas for name in RATIO) and areas[RATIO[1]] > 0:
             notes.append(f"basin area ratio {RATIO[0]}/{RATIO[1]}: {areas[RATIO[0]] / areas[RATIO[1]]:.2f}")

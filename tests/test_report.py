@@ -56,6 +56,20 @@ def test_basin_area_is_success_times_cell_area():
     assert report.basin_areas(cells)["a"] == pytest.approx(3 * 0.1 * 0.1)
 
 
+def test_reach_past_each_edge_and_its_share_of_the_capture_bound():
+    """A panel's farthest success past each edge, read against the sole; the report's note gives it
+    as a share of slidebal.capture's bound (0 % where it stops inside the edge)."""
+    x_min, x_max, y_min, y_max = report.support_polygon()
+    dx, dy = [x_max + 0.02, x_min - 0.01, 0.05, 0.05, 0.3], [0.0, 0.0, y_max + 0.03, y_min + 0.01, 0.0]
+    cells = pd.DataFrame({"controller": ["a"] * 5, "dx": dx, "dy": dy, "success": [True, True, True, True, False]})
+    reach = report.reach_past_edges(cells)["a"]
+    assert reach == pytest.approx((0.02, 0.01, 0.03, -0.01))
+    bound = report.capture_bound()
+    note = report._reach_note("a", reach, bound)
+    assert f"{0.02 / bound.toe:.0%}" in note and note.endswith("/0%")
+    assert "+2.0/+1.0/+3.0/-1.0 cm" in note
+
+
 def test_support_polygon_surrounds_the_ankle():
     x_min, x_max, y_min, y_max = report.support_polygon()
     assert x_min < 0 < x_max and y_min < 0 < y_max
