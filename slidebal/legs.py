@@ -16,7 +16,6 @@ import numpy as np
 from slidebal.model import LEG_CAPSULES, LEG_PAIRS, LINKS
 
 CAPSULE_LINKS = tuple(LINKS.index(name.removesuffix("_geom")) for name in LEG_CAPSULES)  # (6,) link of each
-STANCE, SWING = (np.array(side) for side in zip(*LEG_PAIRS))  # (9,) capsule indices of each pair's two sides
 
 
 def closest_points(p0, p1, q0, q1):

@@ -203,8 +203,7 @@ class Tally(NamedTuple):
     fell: jax.Array  # () bool
     fall_time: jax.Array  # () [s], nan until a fall
     fall_cause: jax.Array  # () int32 bits of FALL_CAUSES at the fall, 0 until one
-    unsettled_until: jax.Array  # () [s] last time the COM was outside the tolerance
-    restless_until: jax.Array  # (len(QUIET),) [s] last time each of QUIET broke its tolerance
+    restless_until: jax.Array  # (len(QUIET),) [s] last time each of QUIET broke its tolerance (com_error first)
     time: jax.Array  # () [s] of the last update
     min_leg_distance: jax.Array  # () [m] least leg gap (Observation.leg_gap)
     slack_until: jax.Array  # () [s] last time the COM acceleration slack exceeded SLACK_TOLERANCE
@@ -230,7 +229,7 @@ def start_tally(ctx: Context, obs0: Observation) -> Tally:
     com0 = obs0.com.astype(dtype)
     z, inf = jnp.zeros((), dtype), jnp.full((), jnp.inf, dtype)
     return Tally(fell=jnp.array(False), fall_time=jnp.full((), jnp.nan, dtype), fall_cause=jnp.zeros((), jnp.int32),
-                 unsettled_until=z, restless_until=jnp.zeros(len(QUIET), dtype), time=z,
+                 restless_until=jnp.zeros(len(QUIET), dtype), time=z,
                  min_leg_distance=jnp.asarray(obs0.leg_gap, dtype), slack_until=z,
                  min_fri_margin=inf, min_model_fz=inf, qp_unsolved=jnp.zeros((), jnp.int32), min_cop_margin=inf,
                  slack_integral=z, torque_integral=z, max_joint_use=z,
@@ -283,7 +282,6 @@ def update(tally: Tally, ctx: Context, obs: Observation, info: StepInfo, q, qdot
         fall_time=jnp.where(live & fell_now, t, tally.fall_time),
         fall_cause=jnp.where(live & fell_now, jnp.sum(causes * 2 ** jnp.arange(len(FALL_CAUSES)), dtype=jnp.int32),
                              tally.fall_cause),
-        unsettled_until=keep(jnp.where(error > tol.com_tolerance, t, tally.unsettled_until), tally.unsettled_until),
         restless_until=keep(jnp.where(restless, t, tally.restless_until), tally.restless_until),
         time=jnp.asarray(t, tally.time.dtype),
         min_leg_distance=keep(jnp.minimum(tally.min_leg_distance, obs.leg_gap), tally.min_leg_distance),
@@ -331,7 +329,7 @@ def metrics(tally: Tally, tol: Tolerances, dt) -> dict:
     success = code == OUTCOMES.index("recovered")
     return dict(
         success=success, outcome=code, fell=tally.fell, fall_time=tally.fall_time, fall_cause=tally.fall_cause,
-        settle_time=jnp.where(success, tally.unsettled_until + dt, jnp.nan),
+        settle_time=jnp.where(success, tally.restless_until[QUIET.index("com_error")] + dt, jnp.nan),
         slack_time=jnp.where(tally.fell, jnp.nan, tally.slack_until),
         min_fri_margin=tally.min_fri_margin, min_model_fz=tally.min_model_fz,
         qp_unsolved=tally.qp_unsolved, min_cop_margin=tally.min_cop_margin,

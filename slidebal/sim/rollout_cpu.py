@@ -102,6 +102,7 @@ def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), 
         state = episode.sliding.initial_state(ctx.q0)
         tally = episode.start_tally(ctx, fn.observe(observe.fields(d), ids))
         dt = settings.sim_dt * settings.control_every
+        tol = episode.Tolerances.of(settings)
         n_control = settings.control_steps
         per_trace = max(1, settings.trace_every // settings.control_every)
         samples = []
@@ -118,14 +119,14 @@ def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), 
             for _ in range(settings.control_every):
                 mujoco.mj_step(m, d)
             obs = fn.observe(observe.fields(d), ids)
-            tally = fn.update(tally, ctx, obs, info, q, qdot, (k + 1) * dt, dt, episode.Tolerances.of(settings))
+            tally = fn.update(tally, ctx, obs, info, q, qdot, (k + 1) * dt, dt, tol)
             if keep_trace and (k + 1) % per_trace == 0:
                 samples.append(Trace(t=(k + 1) * dt, qpos=d.qpos.copy(), com=obs.com, cop=obs.cop, fri=info.fri,
                                      fz=info.fz, yddot_des=info.yddot_des, ycont=info.ycont, slack=info.slack,
                                      y=pr.out.y, tau=info.tau))
             if bool(tally.fell) and not keep_trace:
                 break  # metrics are frozen after a fall
-        result = episode.metrics(tally, episode.Tolerances.of(settings), dt)
+        result = episode.metrics(tally, tol, dt)
         metrics = {k: np.asarray(v).item() for k, v in result.items()}
         trace = Trace(*(np.stack([np.asarray(getattr(s, f)) for s in samples]) for f in Trace._fields)) if samples else None
         return metrics, trace
