@@ -50,14 +50,14 @@ def test_perturbed_states_move_the_hinges_only():
 
 
 @pytest.mark.parametrize("solver, dtype, count, solved_share", [("ipm", "float64", STATES, 0.99),
-                                                                 ("fixed", "float32", 1000, 0.15)])
+                                                                 ("fixed", "float32", 1000, 0.85)])
 def test_no_nan_leaves_the_qp_and_unsolved_instances_take_the_fallback(qps, solver, dtype, count, solved_share):
     """solver: the cpu backend's where Clarabel fails (ipm, float64) and the jax backend's (fixed,
-    here in float32, the data rounded to it, where it leaves many unsolved: 52 % solved with
-    slidebal 0.1's weights, 26 % with the shipped ones), cold, with the
-    controller's options; the jax backend's on the first 10^3 (it is built for a GPU: on the CPU 7x
-    slower a QP). Every status is one of Status and counted; the answers are finite; a solved one
-    is the solver's own, an unsolved one its iterate held in the joint-limit box."""
+    here in float32, the data rounded to it: 89.6 % solved with its float32 options, against 26 %
+    with the solver's float32 default regularization (1e-5) and no pivot floor), cold, with the controller's options; the jax backend's on the first 10^3
+    (it is built for a GPU: on the CPU 7x slower a QP). Every status is one of Status and counted;
+    the answers are finite; a solved one is the solver's own, an unsolved one its iterate held in
+    the joint-limit box."""
     qp = type(qps)(*(None if a is None else a[:count].astype(dtype) for a in qps))
     out = qp_stress.solve(qp, solver)
     record = qp_stress.counts(out.status, out.qddot, out.fallback)

@@ -24,6 +24,27 @@ def test_solve_spd_equals_lapack_under_vmap_and_batch_last():
     np.testing.assert_allclose(batch_last.T, expected, rtol=1e-10, atol=1e-12)
 
 
+def test_the_pivot_floor_changes_nothing_on_a_definite_matrix():
+    rng = np.random.default_rng(2)
+    H, b = jnp.moveaxis(_spd(rng, 12, (50,)), 0, -1), rng.standard_normal((12, 50))
+    plain = jnp.stack(unrolled.substitute(unrolled.cholesky(H), b))
+    floored = jnp.stack(unrolled.substitute(unrolled.cholesky(H, floor=1e-12), b))
+    np.testing.assert_array_equal(plain, floored)
+
+
+def test_the_pivot_floor_drops_the_direction_a_singular_matrix_lacks():
+    """H = v v^T + diag(1, 0, 1)-like: rank-deficient in one direction, whose pivot is 0 (or rounds
+    below 0). Without a floor the factor is NaN; with one, the solve is finite, leaves that direction
+    out, and solves H x = b exactly for b in H's range."""
+    H = np.array([[4.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 3.0]])  # second pivot 1 - 2 * 2 / 4 = 0
+    b = H @ np.array([1.0, -2.0, 0.5])  # in the range of H
+    assert not np.all(np.isfinite(unrolled.cholesky(jnp.asarray(H))[1]))
+    x = np.asarray(jnp.stack(unrolled.substitute(unrolled.cholesky(jnp.asarray(H), floor=1e-12), b)))
+    assert np.all(np.isfinite(x))
+    np.testing.assert_allclose(H @ x, b, atol=1e-12)
+    assert x[1] == 0.0  # the dropped pivot's component
+
+
 def test_inv3_equals_lapack():
     rng = np.random.default_rng(1)
     A = rng.standard_normal((50, 3, 3))

@@ -75,11 +75,12 @@ def _problems(kind: str, batch: int, dtype: str, seed: int, recorded: QP | None)
     return QP(*(None if a is None else a[rows].astype(dtype) for a in recorded))
 
 
-def controller_options(solver: str) -> dict:
-    """The controller's QP options in the form SOLVERS[solver] takes (episode.QP_OPTIONS, FIXED_QP_OPTIONS)."""
+def controller_options(solver: str, dtype: str = "float64") -> dict:
+    """The controller's QP options in the form SOLVERS[solver] takes (episode.QP_OPTIONS, the cpu
+    backend's; episode.fixed_qp_options(dtype), the jax backend's)."""
     from slidebal.sim import episode
 
-    return dict(episode.QP_OPTIONS if solver == "ipm" else episode.FIXED_QP_OPTIONS)  # a cap / fixed iterations
+    return dict(episode.QP_OPTIONS) if solver == "ipm" else episode.fixed_qp_options(dtype)  # a cap / fixed iterations
 
 
 def bench_jax(qp: QP, dtype: str, repeats: int = 5, solver: str = "ipm", problems="random", **options) -> dict:
@@ -128,19 +129,19 @@ def iter_bench(batches=(1, 16, 256, 4096, 65536), dtypes=("float32", "float64"),
     `variants` (option dicts laid over `options`: the Pallas kernel's layouts, say), then one
     Clarabel record (skipped if reference_count is 0), each yielded as soon as it is measured.
     `options` go to the solver (for episode problems, over the controller's)."""
-    recorded = None
+    recorded, own = None, problems in ("episode", "states")  # own: the controller's QPs, with its options
     if problems == "episode":
-        recorded, options = episode_qps(), controller_options(solver) | options
+        recorded = episode_qps()
     if problems == "states":
         from slidebal.sim import qp_stress
 
         recorded = qp_stress.state_qps(max(batches), EPISODE_SECONDS, EPISODE_CASES, seed)
-        options = controller_options(solver) | options
     for dtype in dtypes:
         for batch in batches:
             qp = _problems(problems, batch, dtype, seed, recorded)
             for variant in variants:
-                yield bench_jax(qp, dtype, repeats, solver, problems, **(options | variant))
+                chosen = (controller_options(solver, dtype) if own else {}) | options | variant
+                yield bench_jax(qp, dtype, repeats, solver, problems, **chosen)
     if reference_count:
         yield bench_clarabel(reference_count, seed, problems, recorded)
 

@@ -48,6 +48,19 @@ from slidebal.qp.types import QP, Solution, Status
 # 8 s shorter); docs/benchmarks.md, "One phase or two".
 COMPACT, COMPACT_LEAST = 4, 4096
 
+# A pivot of the reduced matrix at most PIVOT_FLOOR machine epsilons of its diagonal entry drops its
+# direction (unrolled.cholesky's floor) instead of making the step NaN. Near convergence the rows'
+# weights reach 1 / delta (1e7-1e9 on the controller's unscaled QPs, whose P spans 0.2-3e4), and in
+# float32 the reduced matrix formed from them loses its smallest pivots to rounding: of 500 cold
+# controller QPs at perturbed episode states, 22 ended NUMERICAL_ERROR at delta 1e-7 without the
+# floor, 3 with it (those 3: a non-finite cold start).
+PIVOT_FLOOR = 10.0
+
+
+def cholesky(H):
+    """unrolled.cholesky of a reduced matrix H (n, n, ...) with the PIVOT_FLOOR of its dtype."""
+    return unrolled.cholesky(H, floor=PIVOT_FLOOR * jnp.finfo(H[0][0].dtype).eps)
+
 # Throughout: B the batch size (last axis), n variables, m rows of G, M = m + 2n stacked rows
 # C x <= d of kkt.py (C = [G; -I; I], d = [h; -lb; ub]). ipm.Problem, ipm.Iterate and
 # ipm.Residuals hold the same fields as in ipm.py, each with a trailing batch axis.
@@ -85,7 +98,7 @@ def _factor(pr: ipm.Problem, W, delta):
     WG = W[:m, None] * pr.G  # (m, n, B)
     H = pr.P + jnp.eye(n, dtype=pr.P.dtype)[:, :, None] * (W[m:m + n] + W[m + n:] + delta)  # (n, n, B)
     H = H + jnp.sum(WG[:, :, None] * pr.G[:, None, :], axis=0)
-    return unrolled.cholesky(H)
+    return cholesky(H)
 
 
 def _residuals(pr: ipm.Problem, it: ipm.Iterate) -> ipm.Residuals:

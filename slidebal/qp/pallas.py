@@ -294,7 +294,7 @@ def _cold_x(scaled: _Start, n, delta):
 
     _, H = _with_P(scaled.P, [jnp.zeros_like(scaled.q[0])] * n, delta)
     H, rhs = _over_rows(scaled.G, n, body, (H, [-scaled.q[i] for i in range(n)]))
-    return unrolled.substitute(unrolled.cholesky(H), rhs)
+    return unrolled.substitute(fixed.cholesky(H), rhs)
 
 
 class _Row(NamedTuple):
@@ -463,7 +463,7 @@ def _kernel(treedef, *refs, n, m, elastic):
             dual_residual = jnp.maximum(dual_residual, elastic_max / (1.0 + norm_penalty))
         solved = ((primal_max <= tol * primal_scale) & (dual_residual <= tol * dual_scale)
                   & (comp <= tol * (1.0 + jnp.abs(objective))))
-        factor = unrolled.cholesky(H)
+        factor = fixed.cholesky(H)
         mu = comp / pairs
         affine = unrolled.substitute(factor, [-a - b for a, b in zip(dual, CTWr)])
         ratio, linear, quadratic, rhs, CTu = pass_b(affine, [-a for a in dual])

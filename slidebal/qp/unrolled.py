@@ -18,10 +18,15 @@ def _subtract_products(a, u, v):  # a - u[0] v[0] - u[1] v[1] - ... over the sho
     return a
 
 
-def cholesky(H):
+def cholesky(H, floor=None):
     """Unrolled Cholesky of a symmetric positive definite H (n, n, ...), or of nested lists H[i][j]
     (it reads the lower triangle): (L, inverse_diagonal) with L[i][j] for j < i and
-    inverse_diagonal[j] = 1 / L_jj, all the substitutions need. A non-positive pivot gives NaN.
+    inverse_diagonal[j] = 1 / L_jj, all the substitutions need. A non-positive pivot gives NaN,
+    unless `floor` is given: then a pivot at most floor x H_jj (a definite H that rounding made
+    look singular) drops its direction, 1 / L_jj taken as 0, so the solve leaves that component
+    of the answer out instead of returning NaN (the modified Cholesky of interior-point codes,
+    S. Wright, "Modified Cholesky factorizations in interior-point algorithms for linear
+    programming", SIAM J. Optim. 1999).
     Here and in `substitute`, each entry starts from the data and subtracts one product at a time,
     as LAPACK does: in float32 that is markedly more accurate than subtracting a separately
     accumulated sum (measured: 0.3% of random controller QPs stall unconverged in fixed.py the
@@ -30,7 +35,12 @@ def cholesky(H):
     L = [[None] * i for i in range(n)]
     inverse_diagonal = [None] * n
     for j in range(n):
-        inverse_diagonal[j] = 1.0 / jnp.sqrt(_subtract_products(H[j][j], L[j], L[j]))
+        pivot = _subtract_products(H[j][j], L[j], L[j])
+        if floor is None:
+            inverse_diagonal[j] = 1.0 / jnp.sqrt(pivot)
+        else:
+            kept = pivot > floor * H[j][j]
+            inverse_diagonal[j] = jnp.where(kept, 1.0 / jnp.sqrt(jnp.where(kept, pivot, 1.0)), 0.0)
         for i in range(j + 1, n):
             L[i][j] = _subtract_products(H[i][j], L[i], L[j]) * inverse_diagonal[j]
     return L, inverse_diagonal

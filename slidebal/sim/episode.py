@@ -47,6 +47,19 @@ QP_OPTIONS = dict(elastic=True, penalty=1e7, max_iter=30, ruiz_passes=0, scale_c
 # 64 instances, 0.1 s) 0.1 % of the sliding controller's float64 steps stay unsolved (0.4 % with 15).
 FIXED_QP_OPTIONS = {k: v for k, v in QP_OPTIONS.items() if k != "max_iter"} | dict(iterations=20)
 
+# The regularization delta of the jax backend's QPs, by dtype. It caps each row's weight at
+# 1 / delta, in the QP's own units; the solver's float32 default (1e-5, meant for equilibrated
+# problems) kept the unscaled controller QP's active rows from converging. On 3,542 QPs of eight
+# 1 s cpu episodes, each warm-started from the one before: float32 left 9.9 % unsolved with 1e-5,
+# 5.3 % with 1e-6 and 2.9 % with 1e-7 (with fixed.PIVOT_FLOOR; 10.4 % without), float64 0.8 %
+# with its default 1e-9.
+QP_REGULARIZATION = {"float32": 1e-7, "float64": 1e-9}
+
+
+def fixed_qp_options(dtype) -> dict:
+    """FIXED_QP_OPTIONS with the QP_REGULARIZATION of `dtype`."""
+    return FIXED_QP_OPTIONS | dict(regularization=QP_REGULARIZATION[jnp.dtype(dtype).name])
+
 # Fall criteria.
 TRUNK_DROP = 0.75  # fell when the pelvis is below this fraction of its nominal height
 FOOT_TILT = 0.1  # [rad] stance foot rotated off the floor by more than this: it rolled

@@ -109,7 +109,7 @@ def solve(qp: QP, solver: str = "fixed", chunk: int = SOLVE_CHUNK) -> Outcome:
     """Each QP of the batch `qp` solved cold by a solver of the controller's, with its options
     (qp.bench.SOLVERS, controller_options: "fixed" or "pallas", the jax backend's; "ipm", the cpu
     backend's where Clarabel fails), and the qddot the controller would act on."""
-    options = qp_bench.controller_options(solver)
+    options = qp_bench.controller_options(solver, qp.q.dtype.name)
     with jax.enable_x64(qp.q.dtype == np.float64):
         def batch(P, q, G, h, lb, ub):
             member = QP(P=P, q=q, G=G, h=h, lb=lb, ub=ub)

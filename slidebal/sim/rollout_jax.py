@@ -45,7 +45,7 @@ def _per_problem(solve):
             stand_in = (jnp.broadcast_to(jnp.eye(q.shape[-1], dtype=P.dtype), P.shape), -warm_x, jnp.zeros_like(G),
                         jnp.full_like(h, jnp.inf), jnp.full_like(lb, -jnp.inf), jnp.full_like(ub, jnp.inf))
             qp = map(idle, (P, q, G, h, lb, ub), stand_in)
-            return solve(*qp, warm_start=(warm_x, warm_z), **episode.FIXED_QP_OPTIONS)
+            return solve(*qp, warm_start=(warm_x, warm_z), **episode.fixed_qp_options(P.dtype))
 
         def skipped():
             zeros = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(solved))
@@ -61,7 +61,7 @@ SOLVE_BATCH = {"fixed": _per_problem(solve_qp_fixed), "pallas": _per_problem(sol
 
 def qp_call(settings: Settings) -> dict:
     """How the controller's QP is solved, as `slidebal bench rollout` records it."""
-    return dict(solver=f"solve_qp_{settings.qp_solver}", warm_start=True, **episode.FIXED_QP_OPTIONS)
+    return dict(solver=f"solve_qp_{settings.qp_solver}", warm_start=True, **episode.fixed_qp_options(settings.dtype))
 
 
 class Carry(NamedTuple):
