@@ -168,7 +168,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", help="output folder")
     run.add_argument("--config", metavar="FILE", help="a sweep config whose cases (for --case), one-value [grid] "
                      "parameters and [settings] to run with (default: sweeps/paper.toml's cases, the defaults)")
-    add_set(run, help="set a cell parameter (VALUE is a TOML literal), e.g. --set com_kp=20 --set com_setpoint=world")
+    add_set(run, help="set a cell parameter or a setting (VALUE is a TOML literal), e.g. --set com_kp=20 --set settings.dtype=float32")
     run.set_defaults(handler=lambda args: _delegate("slidebal.runcase", args))
 
     validate = commands.add_parser("validate", help="check the jax backend against the cpu reference", description="Validate the backends against each other.")

@@ -32,6 +32,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 from matplotlib.ticker import MaxNLocator, NullFormatter
 
+from slidebal import interactive, replay
 from slidebal.errors import InputError, first_line
 from slidebal.simulator import CORE_METRICS
 from slidebal.store import CELLS, RESOLVED
@@ -68,13 +69,19 @@ def capture_bound():
     return capture.bound()
 
 
-def _draw_limits(ax, bound) -> None:
-    """The sole (dashed) and, where known, the capture bound around it (dotted) on a dx x dy map."""
+def limit_rectangles(bound) -> list[tuple[tuple[float, float, float, float], str]]:
+    """((x0, x1, y0, y1) [m], line style) of the sole ("--") and, where known, the capture bound
+    around it (":") on a dx x dy map."""
     x_min, x_max, y_min, y_max = support_polygon()
-    ax.add_patch(Rectangle((x_min, y_min), x_max - x_min, y_max - y_min, fill=False, ec="white", lw=1.5, ls="--"))
-    if bound is not None:
-        x0, x1, y0, y1 = x_min - bound.heel, x_max + bound.toe, y_min - bound.swing, y_max + bound.stance
-        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="white", lw=1.2, ls=":"))
+    sole = ((x_min, x_max, y_min, y_max), "--")
+    if bound is None:
+        return [sole]
+    return [sole, ((x_min - bound.heel, x_max + bound.toe, y_min - bound.swing, y_max + bound.stance), ":")]
+
+
+def _draw_limits(ax, bound) -> None:
+    for (x0, x1, y0, y1), style in limit_rectangles(bound):
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="white", lw=1.5 if style == "--" else 1.2, ls=style))
 
 
 LIMITS = "dashed: the sole; dotted: the capture bound (docs/capture_bound.md)"
@@ -253,25 +260,67 @@ OUTCOME_COLORS = {"recovered": "#2ca02c", "fell": "#7f7f7f", "unsettled": "#ff7f
                   "legs_collided": "#d62728", "foot_slipped": "#1f77b4"}  # the simulator's outcomes, a colour each
 
 
-def _outcome_figure(cells: pd.DataFrame, units: dict) -> Figure:
+def _outcome_codes(cells: pd.DataFrame) -> tuple[list[str], list[str], pd.Series]:
+    """(outcome kinds, their colours, each cell's kind as an index into them); a fall's cause left out."""
     kinds = list(OUTCOME_COLORS) + sorted(set(cells[OUTCOME].str.split(":").str[0]) - set(OUTCOME_COLORS))
     code = cells[OUTCOME].str.split(":").str[0].map({k: i for i, k in enumerate(kinds)})
+    return kinds, [OUTCOME_COLORS.get(k, "#bcbd22") for k in kinds], code
+
+
+def _mode_map(cells: pd.DataFrame, column: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(dx values, dy values, (n_dy, n_dx) most frequent value of column) over the cells of one panel."""
+    table = cells.groupby(list(MAP))[column].agg(lambda v: v.mode().iloc[0]).unstack(MAP[0])
+    return table.columns.to_numpy(float), table.index.to_numpy(float), table.to_numpy(float)
+
+
+def _outcome_figure(cells: pd.DataFrame, units: dict) -> Figure:
+    kinds, colors, code = _outcome_codes(cells)
     panels = _panels(cells.assign(**{OUTCOME: code}))
     figure = Figure(figsize=(4.2 * len(panels) + 1.8, 4), layout="constrained")
     axes = figure.subplots(1, len(panels), squeeze=False)[0]
-    colors = [OUTCOME_COLORS.get(k, "#bcbd22") for k in kinds]
     cmap = matplotlib.colors.ListedColormap(colors)
     bound = capture_bound()
     for ax, (name, group) in zip(axes, panels):
-        table = group.groupby(list(MAP))[OUTCOME].agg(lambda v: v.mode().iloc[0]).unstack(MAP[0])
-        xs, ys = table.columns.to_numpy(float), table.index.to_numpy(float)
-        ax.pcolormesh(_edges(xs), _edges(ys), table.to_numpy(float), cmap=cmap, vmin=-0.5, vmax=len(kinds) - 0.5)
+        xs, ys, values = _mode_map(group, OUTCOME)
+        ax.pcolormesh(_edges(xs), _edges(ys), values, cmap=cmap, vmin=-0.5, vmax=len(kinds) - 0.5)
         _draw_limits(ax, bound)
         ax.set(title=name, xlabel=_label(MAP[0], units), ylabel=_label(MAP[1], units), aspect="equal")
     handles = [Rectangle((0, 0), 1, 1, color=c) for c in colors]
     figure.legend(handles, kinds, loc="outside right upper", title="outcome")
     figure.suptitle(f"outcome of each cell (most frequent where several share a displacement)\n{LIMITS}", fontsize="medium")
     return figure
+
+
+def _interactive_maps(cells: pd.DataFrame, resolved: dict, others: list[str], units: dict, mean_over: str,
+                      settle_max) -> dict[str, str]:
+    """PNG name -> the HTML of its interactive twin (slidebal.interactive), plotly.js in the first:
+    the basin, the settle time and (cells with an outcome column) the outcome over dx x dy."""
+    shown = others + ([CASE] if CASE in cells else [])  # what tells apart the cells of one pixel
+    metrics = resolved.get("metrics", list(CORE_METRICS))
+    texts = pd.Series([interactive.cell_text(row, metrics, shown, replay.command(row, resolved))
+                       for _, row in cells.iterrows()], index=cells.index)
+    won = cells["success"].astype(bool)
+    maps = {"basin.png": (cells.assign(success=won.astype(float)), _map, "success", f"basin of attraction{mean_over}",
+                          interactive.Colours("success rate", 0.0, 1.0)),
+            "settle_time.png": (cells.assign(settle_time=cells["settle_time"].where(won)), _map, "settle_time",
+                                f"settle time of successful cells{mean_over}",
+                                interactive.Colours("settle time [s]", 0.0, settle_max))}
+    if OUTCOME in cells:
+        kinds, colors, code = _outcome_codes(cells)
+        maps["outcome.png"] = (cells.assign(**{OUTCOME: code}), _mode_map, OUTCOME, "outcome of each cell (most "
+                               "frequent where several share a displacement)",
+                               interactive.Colours("outcome", kinds=tuple(kinds), colours=tuple(colors)))
+    labels, rectangles = (_label(MAP[0], units), _label(MAP[1], units)), limit_rectangles(capture_bound())
+    divs = {}
+    for png, (table, gridded, column, title, colours) in maps.items():
+        panels = []
+        for name, group in _panels(table):
+            xs, ys, values = gridded(group, column)
+            grid = texts[group.index].groupby([group[MAP[1]], group[MAP[0]]]).agg(interactive.pixel_text).unstack()
+            panels.append(interactive.Panel(name, xs, ys, values, grid.reindex(index=ys, columns=xs).fillna("no cell").to_numpy(object)))
+        figure = interactive.figure(panels, f"{title}; {LIMITS}", colours, rectangles, labels)
+        divs[png] = interactive.div(figure, f"map-{png.removesuffix('.png')}", with_plotlyjs=not divs)
+    return divs
 
 
 def _curve_figures(cells: pd.DataFrame, names: list[str], units: dict) -> dict[str, Figure]:
@@ -323,7 +372,7 @@ def build_report(folder: pathlib.Path) -> pathlib.Path:
     has_map = all(m in names for m in MAP)
     sampled = _sampled(cells, resolved) if SAMPLE in cells else {}
     figures = _curve_figures(cells, [n for n in names if n not in sampled], units)
-    notes, best = [], None
+    notes, best, maps = [], None, {}
     if sampled:
         table = sample_table(cells, list(sampled))
         figures["samples.png"] = _samples_figure(table, sampled, units)
@@ -343,6 +392,8 @@ def build_report(folder: pathlib.Path) -> pathlib.Path:
         )
         if OUTCOME in cells:
             figures["outcome.png"] = _outcome_figure(cells, units)
+        maps = _interactive_maps(cells, resolved, others, units, mean_over,
+                                 settled["settle_time"].max() if len(settled) else None)
         bound = capture_bound()
         notes += [_reach_note(name, reach, bound) for name, reach in reach_past_edges(cells).items()]
         areas = basin_areas(cells)
@@ -351,13 +402,22 @@ def build_report(folder: pathlib.Path) -> pathlib.Path:
     for name, figure in figures.items():
         figure.savefig(folder / name, dpi=110)
     title = resolved.get("config", {}).get("name", folder.name)
-    page = _html(title, summary(cells, has_map), notes, list(figures), resolved, best)
+    page = _html(title, summary(cells, has_map), notes, list(figures), resolved, best, maps)
     (folder / REPORT).write_text(page)
     return folder / REPORT
 
 
+def _figure_html(name: str, maps: dict[str, str]) -> str:
+    """A figure of the page: its interactive map where it has one (the PNG without JavaScript), else the PNG."""
+    image = f'<img src="{name}" alt="{name}">'
+    if name not in maps:
+        return f"<figure>{image}<figcaption>{name}</figcaption></figure>"
+    return (f'<figure>{maps[name]}<noscript>{image}</noscript><figcaption>interactive map; as an image: '
+            f'<a href="{name}">{name}</a></figcaption></figure>')
+
+
 def _html(title: str, table: pd.DataFrame, notes: list[str], figures: list[str], resolved: dict,
-          best: pd.DataFrame | None) -> str:
+          best: pd.DataFrame | None, maps: dict[str, str]) -> str:
     config = resolved.get("config", {})
     facts = {
         "plant": config.get("plant"),
@@ -369,11 +429,12 @@ def _html(title: str, table: pd.DataFrame, notes: list[str], figures: list[str],
         "versions": ", ".join(f"{k} {v}" for k, v in resolved.get("versions", {}).items()),
     }
     rows = "".join(f"<tr><th>{k}</th><td>{html.escape(str(v))}</td></tr>" for k, v in facts.items() if v)
-    images = "".join(f'<figure><img src="{f}" alt="{f}"><figcaption>{f}</figcaption></figure>' for f in figures)
+    images = "".join(_figure_html(f, maps) for f in figures)
     return f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>slidebal sweep {html.escape(title)}</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}} table{{border-collapse:collapse}}
-td,th{{border:1px solid #ccc;padding:2px 8px;text-align:left}} img{{max-width:100%}}</style></head>
+td,th{{border:1px solid #ccc;padding:2px 8px;text-align:left}} img{{max-width:100%}}
+pre.cell{{background:#f4f4f4;padding:4px 8px;white-space:pre-wrap;font-size:small}}</style></head>
 <body><h1>Sweep {html.escape(title)}</h1>
 <h2>Summary</h2>{table.to_html(float_format=lambda v: f"{v:.4g}")}
 {"".join(f"<p>{html.escape(n)}</p>" for n in notes)}

@@ -4,11 +4,13 @@ paper's panels.
     slidebal run --case lateral                    # a [[case]] of sweeps/paper.toml
     slidebal run --case all --backend cpu          # all three: the paper's Figs. 2-5
     slidebal run --dx 0.2 --dy 0.06 --controller sliding --set com_kp=60
+    slidebal run --dx 0.2 --dy 0.06 --backend jax --set settings.dtype=float32
     slidebal run --case all --config my_cases.toml  # a config's cases, with its fixed parameters
 
 --config takes the cases, the fixed parameters (one-value [grid] axes, and what a case sets
-besides dx and dy) and the [settings] of a sweep config; --set, --duration and --controller
-win over it.
+besides dx and dy) and the [settings] of a sweep config; --set (a parameter, or settings.KEY),
+--duration and --controller win over it. A sweep's report gives each cell's command
+(`slidebal.replay`).
 
 Writes, for each case: trace_<controller>.csv, summary.csv (one row per controller), the
 figures of `slidebal.figures` as PNG, and README.md (what ran, and notes such as a skipped film
@@ -44,6 +46,7 @@ PAPER = pathlib.Path(slidebal.__file__).parents[1] / "sweeps" / "paper.toml"
 TRACE_EVERY = 2  # plant steps between trace samples (4 ms at the default 2 ms step)
 FALL_TAIL = 0.2  # [s] the panels show this much of an episode after its fall
 FIXED = ("dx", "dy", "controller")  # set by --case/--dx/--dy and --controller, not by --set
+SETTINGS = "settings."  # --set settings.KEY=VALUE: a simulator setting (the episode length is --duration)
 QPOS_NAMES = ("root_x", "root_y", "root_z", "root_qw", "root_qx", "root_qy", "root_qz", *(j.name for j in JOINTS))
 
 
@@ -110,18 +113,28 @@ def checked(name: str, value, where: str) -> float | int:
     return float(value)
 
 
-def parse_overrides(assignments: list[str] | None) -> dict:
-    """--set K=V strings -> {parameter name: float}, checked against `cell.PARAMETERS`."""
+def parse_overrides(assignments: list[str] | None) -> tuple[dict, dict]:
+    """--set K=V strings -> ({parameter name: float}, {"settings.KEY": value}): the parameters
+    checked against `cell.PARAMETERS`, the settings left to `with_settings`."""
     settable = [name for name in PARAMETERS if name not in FIXED]
-    overrides = {}
+    overrides, settings = {}, {}
     for text in assignments or []:
         key, value = parse_assignment(text)
+        if key.startswith(SETTINGS) and key != f"{SETTINGS}duration":
+            settings[key] = value
+            continue
         if key not in settable:
             raise InputError(f"--set {text}: {key!r} is not a cell parameter; valid names: {', '.join(settable)}"
                              + (" (dx, dy and controller have their own options)" if key in FIXED else "")
-                             + (" (the episode length is --duration)" if key == "settings.duration" else ""))
+                             + (" (the episode length is --duration)" if key == f"{SETTINGS}duration" else ""))
         overrides[key] = checked(key, value, f"--set {text}")
-    return overrides
+    return overrides, settings
+
+
+def with_settings(cfg: config.SweepConfig, assignments: dict) -> Settings:
+    """The config's [settings] with --set settings.KEY=VALUE assignments applied, checked as a
+    config's settings are (InputError naming the --set)."""
+    return config.load({"settings": cfg.settings.model_dump()}, assignments).simulator_settings()
 
 
 def _places(case_names: list[str] | None, dx, dy, cfg: config.SweepConfig) -> list[tuple[str, float, float, dict]]:
@@ -148,12 +161,14 @@ def plan(args: argparse.Namespace) -> tuple[list[Case], pathlib.Path]:
     """Check every input and the out folder; writes nothing."""
     cfg = sweep_config(args.config or PAPER)
     places = _places(args.case, args.dx, args.dy, cfg)
-    duration = cfg.simulator_settings().duration if args.duration is None else args.duration
+    overrides, setting_sets = parse_overrides(args.set)
+    settings = with_settings(cfg, setting_sets)
+    duration = settings.duration if args.duration is None else args.duration
     if not duration > 0:
         raise InputError(f"--duration {duration}: must be positive [s]")
     controllers = tuple(dict.fromkeys(args.controller))  # in order, once each
-    overrides, backend = parse_overrides(args.set), resolve_backend(args.backend)
-    settings = dataclasses.replace(cfg.simulator_settings(), duration=duration, trace_every=TRACE_EVERY)
+    backend = resolve_backend(args.backend)
+    settings = dataclasses.replace(settings, duration=duration, trace_every=TRACE_EVERY)
     try:
         settings.check()
     except ValueError as e:
