@@ -105,7 +105,7 @@ def figure(panels: list[Panel], title: str, colours: Colours, rectangles, labels
                            for x, value, text in zip(panel.xs, values, row)]
                           for y, values, row in zip(panel.ys, panel.values, panel.texts)], dtype=object)  # (n_dy, n_dx)
         fig.add_trace(go.Heatmap(
-            x=panel.xs, y=panel.ys, z=panel.values, coloraxis="coloraxis", customdata=texts,
+            x=panel.xs, y=panel.ys, z=panel.values, coloraxis="coloraxis",
             text=np.vectorize(_hover, otypes=[object])(texts), hovertemplate="%{text}<extra></extra>",
         ), 1, i)
         for (x0, x1, y0, y1), style in rectangles:
@@ -124,8 +124,8 @@ def figure(panels: list[Panel], title: str, colours: Colours, rectangles, labels
 def div(fig: go.Figure, name: str, with_plotlyjs: bool) -> str:
     """The map as an HTML fragment with id `name`, plotly.js inlined where with_plotlyjs, and the
     box below it that a click fills with the pixel's text."""
-    keep = (f"document.getElementById('{{plot_id}}').on('plotly_click', function (e) {{"
-            f" document.getElementById('{{plot_id}}{BOX}').textContent = e.points[0].customdata; }});")
+    keep = (f"document.getElementById('{{plot_id}}').on('plotly_click', function (e) {{"  # the text: escaped, <br> lines
+            f" document.getElementById('{{plot_id}}{BOX}').innerHTML = e.points[0].text; }});")
     plot = plotly.io.to_html(fig, include_plotlyjs=with_plotlyjs, full_html=False, div_id=name, post_script=keep,
                              config={"displaylogo": False})
     return (f'<div class="map">{plot}<pre class="cell" id="{name}{BOX}">click a pixel to keep its cells\' metrics '

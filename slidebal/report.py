@@ -15,6 +15,10 @@ config.resolved.json if present): PNG figures and a one-page report.html.
 - samples.png (a sweep with [sample]): per sampled parameter, each drawn setting's value against
   how many of its cells succeeded, coloured by the cases it succeeded in, and a table of the
   settings that succeeded most often.
+
+report.html shows basin.png, settle_time.png and outcome.png as interactive maps
+(slidebal.interactive): a pixel's cells' metrics, outcome and replay command (slidebal.replay) on
+hover; the PNGs stay for pages without JavaScript and for the README.
 """
 
 from __future__ import annotations
