@@ -52,7 +52,7 @@ class Colours:
     def describe(self, value: float) -> str:
         """A pixel's value in words."""
         if np.isnan(value):
-            return f"no {self.label}"
+            return f"{self.label} n/a"
         return f"most frequent {self.label} {self.kinds[int(value)]}" if self.kinds else f"{self.label} {value:.3g}"
 
 

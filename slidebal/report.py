@@ -27,6 +27,7 @@ import functools
 import html
 import json
 import pathlib
+from typing import Callable, NamedTuple
 
 import matplotlib.colors
 import numpy as np
@@ -244,21 +245,6 @@ def basin_areas(cells: pd.DataFrame) -> dict[str, float]:
     return areas
 
 
-def _map_figure(cells: pd.DataFrame, metric: str, title: str, units: dict, color_label: str, vmax=None) -> Figure:
-    panels = _panels(cells.assign(**{metric: cells[metric].astype(float)}))
-    figure = Figure(figsize=(4.2 * len(panels) + 1, 4), layout="constrained")
-    axes = figure.subplots(1, len(panels), squeeze=False)[0]
-    bound = capture_bound()
-    for ax, (name, group) in zip(axes, panels):
-        xs, ys, values = _map(group, metric)
-        mesh = ax.pcolormesh(_edges(xs), _edges(ys), values, vmin=0, vmax=vmax, cmap="viridis")
-        _draw_limits(ax, bound)
-        ax.set(title=name, xlabel=_label(MAP[0], units), ylabel=_label(MAP[1], units), aspect="equal")
-    figure.colorbar(mesh, ax=list(axes), label=color_label)
-    figure.suptitle(f"{title}\n{LIMITS}", fontsize="medium")
-    return figure
-
-
 OUTCOME = "outcome"
 OUTCOME_COLORS = {"recovered": "#2ca02c", "fell": "#7f7f7f", "unsettled": "#ff7f0e", "posture": "#9467bd",
                   "legs_collided": "#d62728", "foot_slipped": "#1f77b4"}  # the simulator's outcomes, a colour each
@@ -277,52 +263,75 @@ def _mode_map(cells: pd.DataFrame, column: str) -> tuple[np.ndarray, np.ndarray,
     return table.columns.to_numpy(float), table.index.to_numpy(float), table.to_numpy(float)
 
 
-def _outcome_figure(cells: pd.DataFrame, units: dict) -> Figure:
-    kinds, colors, code = _outcome_codes(cells)
-    panels = _panels(cells.assign(**{OUTCOME: code}))
-    figure = Figure(figsize=(4.2 * len(panels) + 1.8, 4), layout="constrained")
+class MapSpec(NamedTuple):
+    """One dx x dy map of the report, drawn as a PNG and as an interactive map."""
+
+    table: pd.DataFrame  # the cells, `column` made what a pixel shows (a success as 0/1, an outcome as an index)
+    gridded: Callable  # (one panel's cells, column) -> (dx values, dy values, (n_dy, n_dx) pixels): _map or _mode_map
+    column: str
+    title: str
+    colours: interactive.Colours
+
+
+def _map_specs(cells: pd.DataFrame, mean_over: str) -> dict[str, MapSpec]:
+    """PNG name -> its map: the basin, the settle time of the successful cells and (cells with an
+    outcome column) each pixel's most frequent outcome."""
+    won = cells["success"].astype(bool)
+    settle = cells["settle_time"].where(won)
+    specs = {"basin.png": MapSpec(cells.assign(success=won.astype(float)), _map, "success", f"basin of attraction{mean_over}",
+                                  interactive.Colours("success rate", 0.0, 1.0)),
+             "settle_time.png": MapSpec(cells.assign(settle_time=settle), _map, "settle_time",
+                                        f"settle time of successful cells{mean_over}",
+                                        interactive.Colours("settle time [s]", 0.0, settle.max() if won.any() else None))}
+    if OUTCOME in cells:
+        kinds, colors, code = _outcome_codes(cells)
+        specs["outcome.png"] = MapSpec(cells.assign(**{OUTCOME: code}), _mode_map, OUTCOME,
+                                       "outcome of each cell (most frequent where several share a displacement)",
+                                       interactive.Colours("outcome", kinds=tuple(kinds), colours=tuple(colors)))
+    return specs
+
+
+def _map_figure(spec: MapSpec, units: dict) -> Figure:
+    panels, kinds = _panels(spec.table), spec.colours.kinds
+    figure = Figure(figsize=(4.2 * len(panels) + (1.8 if kinds else 1), 4), layout="constrained")
     axes = figure.subplots(1, len(panels), squeeze=False)[0]
-    cmap = matplotlib.colors.ListedColormap(colors)
+    if kinds:
+        scale = dict(cmap=matplotlib.colors.ListedColormap(spec.colours.colours), vmin=-0.5, vmax=len(kinds) - 0.5)
+    else:
+        scale = dict(cmap="viridis", vmin=spec.colours.low, vmax=spec.colours.high)
     bound = capture_bound()
     for ax, (name, group) in zip(axes, panels):
-        xs, ys, values = _mode_map(group, OUTCOME)
-        ax.pcolormesh(_edges(xs), _edges(ys), values, cmap=cmap, vmin=-0.5, vmax=len(kinds) - 0.5)
+        xs, ys, values = spec.gridded(group, spec.column)
+        mesh = ax.pcolormesh(_edges(xs), _edges(ys), values, **scale)
         _draw_limits(ax, bound)
         ax.set(title=name, xlabel=_label(MAP[0], units), ylabel=_label(MAP[1], units), aspect="equal")
-    handles = [Rectangle((0, 0), 1, 1, color=c) for c in colors]
-    figure.legend(handles, kinds, loc="outside right upper", title="outcome")
-    figure.suptitle(f"outcome of each cell (most frequent where several share a displacement)\n{LIMITS}", fontsize="medium")
+    if kinds:
+        handles = [Rectangle((0, 0), 1, 1, color=c) for c in spec.colours.colours]
+        figure.legend(handles, kinds, loc="outside right upper", title=spec.colours.label)
+    else:
+        figure.colorbar(mesh, ax=list(axes), label=spec.colours.label)
+    figure.suptitle(f"{spec.title}\n{LIMITS}", fontsize="medium")
     return figure
 
 
-def _interactive_maps(cells: pd.DataFrame, resolved: dict, others: list[str], units: dict, mean_over: str,
-                      settle_max) -> dict[str, str]:
-    """PNG name -> the HTML of its interactive twin (slidebal.interactive), plotly.js in the first:
-    the basin, the settle time and (cells with an outcome column) the outcome over dx x dy."""
+def _interactive_maps(cells: pd.DataFrame, resolved: dict, specs: dict[str, MapSpec], others: list[str],
+                      units: dict) -> dict[str, str]:
+    """PNG name -> the HTML of its interactive twin (slidebal.interactive), plotly.js in the first;
+    others: the varied parameters a map averages over."""
     shown = others + ([CASE] if CASE in cells else [])  # what tells apart the cells of one pixel
     metrics = resolved.get("metrics", list(CORE_METRICS))
     texts = pd.Series([interactive.cell_text(row, metrics, shown, replay.command(row, resolved))
                        for _, row in cells.iterrows()], index=cells.index)
-    won = cells["success"].astype(bool)
-    maps = {"basin.png": (cells.assign(success=won.astype(float)), _map, "success", f"basin of attraction{mean_over}",
-                          interactive.Colours("success rate", 0.0, 1.0)),
-            "settle_time.png": (cells.assign(settle_time=cells["settle_time"].where(won)), _map, "settle_time",
-                                f"settle time of successful cells{mean_over}",
-                                interactive.Colours("settle time [s]", 0.0, settle_max))}
-    if OUTCOME in cells:
-        kinds, colors, code = _outcome_codes(cells)
-        maps["outcome.png"] = (cells.assign(**{OUTCOME: code}), _mode_map, OUTCOME, "outcome of each cell (most "
-                               "frequent where several share a displacement)",
-                               interactive.Colours("outcome", kinds=tuple(kinds), colours=tuple(colors)))
     labels, rectangles = (_label(MAP[0], units), _label(MAP[1], units)), limit_rectangles(capture_bound())
     divs = {}
-    for png, (table, gridded, column, title, colours) in maps.items():
+    for png, spec in specs.items():
         panels = []
-        for name, group in _panels(table):
-            xs, ys, values = gridded(group, column)
+        for name, group in _panels(spec.table):
+            xs, ys, values = spec.gridded(group, spec.column)
             grid = texts[group.index].groupby([group[MAP[1]], group[MAP[0]]]).agg(interactive.pixel_text).unstack()
-            panels.append(interactive.Panel(name, xs, ys, values, grid.reindex(index=ys, columns=xs).fillna("no cell").to_numpy(object)))
-        figure = interactive.figure(panels, f"{title}; {LIMITS}", colours, rectangles, labels)
+            panels.append(interactive.Panel(name, xs, ys, values,
+                                            grid.reindex(index=ys, columns=xs).fillna("no cell").to_numpy(object)))
+        figure = interactive.figure(panels, f"{spec.title}; {LIMITS}", spec.colours, rectangles, labels)
         divs[png] = interactive.div(figure, f"map-{png.removesuffix('.png')}", with_plotlyjs=not divs)
     return divs
 
@@ -384,20 +393,9 @@ def build_report(folder: pathlib.Path) -> pathlib.Path:
     if has_map:
         others = [n for n in names if n not in (*MAP, PANEL)]
         mean_over = f" (mean over {', '.join(others)})" if others else ""
-        figures["basin.png"] = _map_figure(cells, "success", f"basin of attraction{mean_over}", units, "success rate", 1)
-        settled = cells[cells["success"].astype(bool)]
-        figures["settle_time.png"] = _map_figure(
-            cells.assign(settle_time=cells["settle_time"].where(cells["success"].astype(bool))),
-            "settle_time",
-            f"settle time of successful cells{mean_over}",
-            units,
-            "settle time [s]",
-            settled["settle_time"].max() if len(settled) else None,
-        )
-        if OUTCOME in cells:
-            figures["outcome.png"] = _outcome_figure(cells, units)
-        maps = _interactive_maps(cells, resolved, others, units, mean_over,
-                                 settled["settle_time"].max() if len(settled) else None)
+        specs = _map_specs(cells, mean_over)
+        figures |= {png: _map_figure(spec, units) for png, spec in specs.items()}
+        maps = _interactive_maps(cells, resolved, specs, others, units)
         bound = capture_bound()
         notes += [_reach_note(name, reach, bound) for name, reach in reach_past_edges(cells).items()]
         areas = basin_areas(cells)
