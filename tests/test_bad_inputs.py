@@ -26,6 +26,9 @@ BAD_INPUTS = {
     "run: --duration shorter than a plant step": (
         "run --dx 0 --dy 0 --backend cpu --duration 0.001 --out o",
         ["--duration 0.001: sim_dt (0.002 s) is longer than duration"], None),
+    "run: a setting off its choices": (
+        "run --dx 0 --dy 0 --backend cpu --set settings.dtype=float16 --out o",
+        ["--set settings.dtype: must be one of 'float32' or 'float64' (got 'float16')"], None),
     "a 10^9-cell grid (a dry run too)": (
         "sweep tiny.toml --dry-run --set grid.dx={start=-0.1,stop=0.1,num=1000000000}",
         ["tiny.toml: limits.cells: the sweep has 6,000,000,000 cells (dx 1,000,000,000 x dy 3 x controller 2)",

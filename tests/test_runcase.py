@@ -88,13 +88,6 @@ def test_episode_length_through_set_points_to_duration(tmp_path, capsys):
     assert not out.exists()
 
 
-def test_a_bad_setting_is_refused_naming_its_set(tmp_path, capsys):
-    out = tmp_path / "never"
-    assert cli.main(["run", "--dx", "0", "--dy", "0", "--backend", "cpu", "--set", "settings.dtype=float16", "--out", str(out)]) == 2
-    assert "--set settings.dtype: must be one of 'float32' or 'float64'" in capsys.readouterr().err
-    assert not out.exists()
-
-
 def test_out_of_range_parameter_is_refused(tmp_path, capsys):
     out = tmp_path / "never"
     assert cli.main(["run", "--dx", "0", "--dy", "0", "--backend", "cpu", "--set", "com_kp=-1", "--out", str(out)]) == 2
