@@ -54,8 +54,11 @@ def test_only_what_differs_from_the_defaults_is_set(sweep):
         "--set body_kp_roll=35.3 --set settings.slip_tolerance=0.02 --set settings.dtype=float32")
 
 
-def test_no_command_for_the_fake_plant_or_without_a_resolved_config(fake_sweep, tmp_path):
+def test_no_command_for_the_fake_plant_a_row_short_of_a_parameter_or_no_resolved_config(sweep, fake_sweep, tmp_path):
     planned = engine.plan(fake_sweep, {"out": str(tmp_path / "out")})
     row = planned.cells.assign(backend=planned.backend).iloc[0]
     assert replay.command(row, engine.provenance(planned, None)) is None
-    assert replay.command(row, {}) is None
+    cells, resolved = sweep
+    assert replay.command(cells.iloc[0], resolved) is not None
+    assert replay.command(cells.iloc[0].drop("leg_clearance"), resolved) is None  # a parameter added since
+    assert replay.command(cells.iloc[0], {}) is None
