@@ -11,6 +11,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from slidebal import kinematics
 from slidebal._mjx_import import mjx
 from slidebal.model import plant_model
 from slidebal.params import BipedParams
@@ -93,6 +94,25 @@ def initial_qpos(q0, p: BipedParams = BipedParams(), cop=None):
     u = jax.lax.fori_loop(0, TILT_NEWTON_STEPS, newton, jnp.concatenate([jnp.zeros(2, q0.dtype), z_flat[None]]))
     root, ankle = _tilted_root(q0, u[:2], u[2], p)
     return jnp.concatenate([root, q0.at[0].set(ankle[0]).at[1].set(ankle[1])])
+
+
+def initial_qvel(chain: kinematics.Chain, qpos, axes, v):
+    """(18,) plant qvel: the stance foot at rest, the body moving along the lean's joint rates
+    axes (12, 2) (posture.lean_axes) so that the whole-body COM's horizontal velocity is v (2,)
+    [m/s], at the plant state qpos (19,) (initial_qpos) of the true model's chain.
+
+    With the foot at rest the COM moves at R_foot J_com(q) qdot: J_com (3, 12) the welded chain's
+    COM Jacobian at the plant's hinge angles q, R_foot the foot's orientation (tilted by a fraction
+    of a degree, initial_qpos). So qdot = axes a_dot with a_dot (2,) [rad/s] the stance ankle's
+    (roll, pitch) rates solving the 2 x 2 system (R_foot J_com axes)[:2] a_dot = v. The vertical
+    velocity is what the lean's turn about the ankle gives; v = 0 gives zeros.
+    """
+    def com(q):  # (3,) [m] whole-body COM, welded frame
+        return unrolled.matmul(chain.mass / jnp.sum(chain.mass), kinematics.link_coms(chain, kinematics.forward(chain, q)))
+
+    rates = unrolled.matmul(_quat_to_mat(qpos[3:7]), jax.jacfwd(com)(qpos[N_FREE_Q:]))  # (3, 12) world
+    a_dot = jnp.linalg.solve(unrolled.matmul(rates[:2], axes), jnp.asarray(v, qpos.dtype))
+    return jnp.concatenate([jnp.zeros(N_FREE_V, qpos.dtype), unrolled.matmul(axes, a_dot)])
 
 
 def put_model(p: BipedParams = BipedParams()) -> mjx.Model:

@@ -7,7 +7,7 @@
   is displaced by (dx, dy); stance foot flat, all velocities zero. Two ways (the paper shows the
   displaced posture only as a picture): `rigid`, the whole body tilts (only the two stance-ankle
   angles change; the torso leans with it), or `upright`, the stance leg tilts and the stance hip
-  takes the tilt back, so the torso and swing leg keep their nominal orientation.
+  takes the tilt back, so the torso and swing leg keep their nominal orientation (`lean`).
 
 Both are small Newton solves in the two ankle angles, pure JAX (vmap over (dx, dy)); the cpu and
 jax backends call the same jitted function, so both start from identical states.
@@ -59,16 +59,28 @@ def nominal(chain: kinematics.Chain, p: BipedParams = BipedParams()):
     return _upright(table)(_solve_ankle(chain, _upright(table), zero, zero))
 
 
+def lean(q_nominal, upright=False):
+    """The lean family: ankle (roll, pitch) (2,) [rad] -> posture (n,) [rad]; `upright` (a bool, may
+    be traced) has the stance hip take the tilt back, else only the two ankle angles change. One map,
+    not one for each: one Newton loop in a compiled sweep."""
+    def q_of(a):
+        return jnp.where(upright, _upright(q_nominal)(a), q_nominal.at[ROLL].set(a[0]).at[PITCH].set(a[1]))
+
+    return q_of
+
+
+def lean_axes(q_nominal, upright=False):
+    """(n, 2) the joint rates [rad/s] of the lean per unit ankle (roll, pitch) rate: the Jacobian of
+    `lean` (an affine map, so the same at every lean)."""
+    return jax.jacfwd(lean(q_nominal, upright))(q_nominal[jnp.array([ROLL, PITCH])])
+
+
 def displaced(chain: kinematics.Chain, q_nominal, dx, dy, upright=False):
     """(n,) [rad] the nominal posture leaned about the stance ankle: COM xy at (dx, dy) [m]; `upright`
     (a bool, may be traced) keeps the torso and swing leg at their nominal orientation."""
     base = q_nominal[jnp.array([ROLL, PITCH])]
-    target = jnp.stack([dx, dy])
-
-    def q_of(a):  # one Newton solve on the chosen map, not one on each: one loop in a compiled sweep
-        return jnp.where(upright, _upright(q_nominal)(a), q_nominal.at[ROLL].set(a[0]).at[PITCH].set(a[1]))
-
-    return q_of(_solve_ankle(chain, q_of, target, base))
+    q_of = lean(q_nominal, upright)
+    return q_of(_solve_ankle(chain, q_of, jnp.stack([dx, dy]), base))
 
 
 def setpoint(chain: kinematics.Chain, q_nominal):

@@ -28,6 +28,12 @@ COM_SETPOINTS = ("foot", "world")  # where the controllers hold the COM setpoint
 PARAMETERS = (
     Parameter("dx", 0.0, "m", "initial forward COM displacement from the setpoint", -0.5, 0.5),
     Parameter("dy", 0.0, "m", "initial lateral COM displacement (+ toward the stance side)", -0.5, 0.5),
+    Parameter("vx", 0.0, "m/s", "initial forward COM velocity (the lean in motion, stance foot at rest: plant.initial_qvel)", -2.0, 2.0),
+    Parameter("vy", 0.0, "m/s", "initial lateral COM velocity (+ toward the stance side)", -2.0, 2.0),
+    Parameter("push_force", 0.0, "N", "horizontal push on the trunk at its COM, unknown to the controller (episode.push_force); 0: none", 0.0, 5000.0),
+    Parameter("push_angle", 0.0, "deg", "the push's direction: 0 forward (+x), 90 toward the stance side (+y)", -360.0, 360.0),
+    Parameter("push_time", 0.1, "s", "when the push starts (rounded to the plant step)", 0.0, 100.0),
+    Parameter("push_duration", 0.1, "s", "how long the push lasts (rounded to the plant step): impulse push_force x push_duration", 0.0, 10.0),
     Parameter("controller", 0, "", "balance controller", choices=CONTROLLERS),
     Parameter("lean", 0, "", "initial posture: whole body tilted about the ankle, or torso kept upright", choices=LEANS),
     Parameter("com_setpoint", 1, "", "COM setpoint fixed to the welded model's stance foot (the paper's model), or held at its world start point through the measured stance ankle", choices=COM_SETPOINTS),

@@ -85,6 +85,22 @@ class Tolerances(NamedTuple):
         return Tolerances(*(getattr(settings, name) for name in Tolerances._fields))
 
 
+class Push(NamedTuple):
+    """A horizontal push on the trunk at its COM (MuJoCo's xfrc_applied), unknown to the controller:
+    force on the plant steps first <= k < end, step k running from t = k sim_dt, so its impulse is
+    force (end - first) sim_dt."""
+
+    force: jax.Array  # (3,) [N] world
+    first: jax.Array  # () int32 the first plant step pushed: round(push_time / sim_dt)
+    end: jax.Array  # () int32 the first after: first + round(push_duration / sim_dt)
+
+
+def push_force(push: Push, step):
+    """(3,) [N] the push during plant step `step`: push.force within its steps, else zero. Works on
+    jax and NumPy arrays alike (the cpu backend calls it with NumPy's, per plant step)."""
+    return push.force * ((push.first <= step) & (step < push.end))
+
+
 class Context(NamedTuple):
     """Per-instance constants of an episode."""
 
@@ -92,6 +108,9 @@ class Context(NamedTuple):
     y_set: jax.Array  # (12,) output setpoint
     q0: jax.Array  # (n,) initial joint angles
     cop0: jax.Array  # (2,) [m] where the floor's initial push is centred: the COM's ground projection
+    lean_axes: jax.Array  # (n, 2) the lean's joint rates per ankle (roll, pitch) rate (posture.lean_axes)
+    v0: jax.Array  # (2,) [m/s] initial horizontal COM velocity (plant.initial_qvel)
+    push: Push  # the disturbance on the trunk during the episode
     sliding: sliding.SlidingGains
     static: static_jacobian.StaticGains
     use_static: jax.Array  # () bool
@@ -107,8 +126,11 @@ def context(cells, p: BipedParams, base: kinematics.Chain, dtype) -> Context:
     y_set = posture.setpoint(base, q_nom)
     B = np.shape(cells["dx"])
     dx, dy = jnp.asarray(cells["dx"], dtype), jnp.asarray(cells["dy"], dtype)  # (B,) [m]
-    q0 = jax.vmap(lambda dx, dy, lean: posture.displaced(base, q_nom, dx, dy, lean == cell.LEANS.index("upright")))(
-        dx, dy, jnp.asarray(cells["lean"]))
+    upright = jnp.asarray(cells["lean"]) == cell.LEANS.index("upright")
+    q0 = jax.vmap(lambda dx, dy, upright: posture.displaced(base, q_nom, dx, dy, upright))(dx, dy, upright)
+    angle = jnp.deg2rad(jnp.asarray(cells["push_angle"], dtype))  # (B,) [rad]
+    steps = lambda seconds: jnp.round(jnp.asarray(cells[seconds], dtype) / p.timestep).astype(jnp.int32)  # noqa: E731
+    first = steps("push_time")
     bcast = lambda x: jnp.broadcast_to(x, B + jnp.shape(x))  # noqa: E731
     chains = jax.vmap(lambda me, ie: kinematics.scale_inertia(jax.tree.map(jnp.asarray, base), me, ie))(
         jnp.asarray(cells["mass_error"], dtype), jnp.asarray(cells["inertia_error"], dtype))
@@ -117,6 +139,11 @@ def context(cells, p: BipedParams, base: kinematics.Chain, dtype) -> Context:
     return Context(
         chain=chains, y_set=bcast(y_set), q0=q0,
         cop0=jnp.stack([dx, dy], -1),
+        lean_axes=jax.vmap(lambda upright: posture.lean_axes(q_nom, upright))(upright),
+        v0=jnp.stack([jnp.asarray(cells["vx"], dtype), jnp.asarray(cells["vy"], dtype)], -1),
+        push=Push(force=jnp.asarray(cells["push_force"], dtype)[..., None] * jnp.stack(
+                      [jnp.cos(angle), jnp.sin(angle), jnp.zeros_like(angle)], -1),
+                  first=first, end=first + steps("push_duration")),
         sliding=cell.sliding_gains(cells, p, dtype, joint_inertia), static=cell.static_gains(cells, dtype),
         use_static=jnp.asarray(cells["controller"]) == cell.CONTROLLERS.index("static"),
         com_world=jnp.asarray(cells["com_setpoint"]) == cell.COM_SETPOINTS.index("world"),

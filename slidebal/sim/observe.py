@@ -24,6 +24,7 @@ class Ids:
     stance_sole: int
     swing_sole: int
     pelvis: int
+    trunk: int  # the body pushed (episode.Push)
     half: tuple[float, float, float]  # sole box half sizes [m]
     legs: tuple[int, ...]  # the leg capsules' geoms (model.LEG_CAPSULES order)
     leg_half: tuple[float, ...]  # their half lengths [m]
@@ -34,6 +35,7 @@ class Ids:
         gid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)  # noqa: E731
         swing, capsules = gid("swing_sole"), legs.geom_ids(m)
         return Ids(gid("stance_sole"), swing, mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "pelvis"),
+                   mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "torso"),
                    tuple(float(x) for x in m.geom_size[swing]), capsules,
                    tuple(float(m.geom_size[g, 1]) for g in capsules), tuple(float(m.geom_size[g, 0]) for g in capsules))
 

@@ -38,6 +38,7 @@ class EpisodeFunctions(NamedTuple):
 
     context: Callable  # (1,)-array cells -> the episode's context
     initial: Callable  # (q0 (12,), cop (2,)) -> (19,) plant qpos (plant.initial_qpos)
+    velocity: Callable  # (qpos (19,), lean axes (12, 2), v (2,)) -> (18,) plant qvel (plant.initial_qvel)
     joints: Callable  # plant (qpos, qvel) -> the controller's (q, qdot)
     anchored: Callable  # (context, qpos) -> the context at the stance foot's current pose
     prepare: Callable
@@ -57,6 +58,7 @@ def episode_functions(p: BipedParams) -> EpisodeFunctions:
     return EpisodeFunctions(
         context=jax.jit(lambda cells: episode.context(cells, p, base, jnp.float64)),
         initial=jax.jit(lambda q0, cop: plant.initial_qpos(q0, p, cop)),
+        velocity=jax.jit(lambda qpos, axes, v: plant.initial_qvel(base, qpos, axes, v)),
         joints=jax.jit(controller_joints),
         anchored=jax.jit(episode.anchored),
         prepare=jax.jit(episode.prepare),
@@ -97,6 +99,8 @@ def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), 
         cm = model.scaled_controller_model(p, float(cell["mass_error"]), float(cell["inertia_error"]))
         cd = mujoco.MjData(cm)
         d.qpos[:] = np.asarray(fn.initial(ctx.q0, ctx.cop0))
+        d.qvel[:] = np.asarray(fn.velocity(d.qpos, ctx.lean_axes, ctx.v0))
+        push = episode.Push(*(np.asarray(x) for x in ctx.push))
         mujoco.mj_forward(m, d)
         ids = observe.Ids.of(m)
         state = episode.sliding.initial_state(ctx.q0)
@@ -116,7 +120,8 @@ def episode_cpu(cell: dict, settings: Settings, p: BipedParams = BipedParams(), 
             x, solved = _solve(qp, fn.elastic)
             tau, state, info = fn.finish(here, pr, qp, x, solved, state, q, qdot, dt)
             d.ctrl[:] = np.asarray(tau)
-            for _ in range(settings.control_every):
+            for i in range(settings.control_every):
+                d.xfrc_applied[ids.trunk, :3] = episode.push_force(push, k * settings.control_every + i)
                 mujoco.mj_step(m, d)
             obs = fn.observe(observe.fields(d), ids)
             tally = fn.update(tally, ctx, obs, info, q, qdot, (k + 1) * dt, dt, tol)

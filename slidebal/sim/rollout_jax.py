@@ -87,16 +87,20 @@ class Trace(NamedTuple):
     tau: jax.Array  # (12,)
 
 
-def initial_data(mx: mjx.Model, m: mujoco.MjModel, q0, cop0, p: BipedParams):
-    """MJX data of one instance at joint angles q0 (n,), stance foot on the floor at the origin with
-    its pressure centred at cop0 (2,) [m] (plant.initial_qpos), at rest."""
+def initial_data(mx: mjx.Model, m: mujoco.MjModel, chain: kinematics.Chain, ctx: episode.Context, p: BipedParams):
+    """MJX data of one instance at joint angles ctx.q0 (n,), stance foot on the floor at the origin
+    with its pressure centred at ctx.cop0 (2,) [m] (plant.initial_qpos), at rest, its COM moving at
+    ctx.v0 (plant.initial_qvel on the true model's chain)."""
     d = mjx.make_data(m)
-    d = d.replace(qpos=plant.initial_qpos(q0, p, cop0).astype(d.qpos.dtype))
+    qpos = plant.initial_qpos(ctx.q0, p, ctx.cop0)
+    qvel = plant.initial_qvel(chain, qpos, ctx.lean_axes, ctx.v0)
+    d = d.replace(qpos=qpos.astype(d.qpos.dtype), qvel=qvel.astype(d.qvel.dtype))
     return mjx.kinematics(mx, d)
 
 
-def _control_step(mx, ids: observe.Ids, ctx, carry: Carry, t, dt, settings: Settings):
-    d = carry.data
+def _control_step(mx, ids: observe.Ids, ctx, carry: Carry, k, dt, settings: Settings):
+    """Control step k (from t = k dt), its plant steps pushed as ctx.push says."""
+    d, t = carry.data, (k + 1) * dt
     q, qdot = plant.controller_joints(d.qpos, d.qvel)
     kin, dyn = episode.quantities(ctx, q, qdot)
     here = episode.anchored(ctx, d.qpos)
@@ -104,8 +108,9 @@ def _control_step(mx, ids: observe.Ids, ctx, carry: Carry, t, dt, settings: Sett
     sol = SOLVE_BATCH[settings.qp_solver](qp.P, qp.q, qp.G, qp.h, qp.lb, qp.ub, *carry.qp_start,
                                           ~ctx.use_static & ~carry.tally.fell)
     tau, state, info = episode.finish(here, pr, qp, sol.x, sol.converged, carry.state, q, qdot, dt)
-    for _ in range(settings.control_every):
-        d = plant.step(mx, d, tau.astype(d.ctrl.dtype))
+    for i in range(settings.control_every):
+        push = episode.push_force(ctx.push, k * settings.control_every + i).astype(d.xfrc_applied.dtype)
+        d = plant.step(mx, d.replace(xfrc_applied=d.xfrc_applied.at[ids.trunk, :3].set(push)), tau.astype(d.ctrl.dtype))
     obs = observe.observation(observe.fields(d), ids)
     tally = episode.update(carry.tally, ctx, obs, info, q, qdot, t, dt, episode.Tolerances.of(settings))
     start = jax.tree.map(lambda v: jnp.where(jnp.all(jnp.isfinite(v)), v, 0.0), (sol.x, sol.z))  # NaN: from zeros
@@ -132,12 +137,12 @@ def _program(settings: Settings, p: BipedParams, keep_trace: bool):
     n_trace = n_control // per_trace
 
     def one(ctx):
-        d0 = initial_data(mx, m, ctx.q0, ctx.cop0, p)
+        d0 = initial_data(mx, m, base, ctx, p)
         obs0 = observe.observation(observe.fields(d0), ids)
         carry = Carry(d0, episode.sliding.initial_state(ctx.q0), episode.start_tally(ctx, obs0), _zero_start(ctx, d0))
 
         def inner(carry, k):
-            return _control_step(mx, ids, ctx, carry, (k + 1) * dt, dt, settings)
+            return _control_step(mx, ids, ctx, carry, k, dt, settings)
 
         def outer(carry, k0):
             carry, (info, y, obs) = jax.lax.scan(inner, carry, k0 + jnp.arange(per_trace))
