@@ -72,15 +72,29 @@ def _composite_inertia(m: mujoco.MjModel, d: mujoco.MjData, bodies: tuple[str, .
     return inertia
 
 
+def _nominal(p: BipedParams) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """The welded model and its data at the joints' nominal angles (after mj_forward)."""
+    m = model.controller_model(p)
+    d = mujoco.MjData(m)
+    d.qpos[:] = [j.nominal for j in p.joints]
+    mujoco.mj_forward(m, d)
+    return m, d
+
+
+def omega(p: BipedParams = BipedParams()) -> float:
+    """[1/s] sqrt(g / z), z the COM height at the joints' nominal angles. A COM at x moving at xdot
+    has its capture point at x + xdot / omega; the bound holds for it as for a COM at rest there
+    (the pendulum's capture point moves by itself alone: xi_dot = omega (xi - p - tau / (m g)))."""
+    _, d = _nominal(p)
+    return float(np.sqrt(GRAVITY / d.subtree_com[0][2]))
+
+
 def bound(p: BipedParams = BipedParams(), flywheel: tuple[str, ...] = TRUNK_AND_SWING_LEG,
           angle: float = FLYWHEEL_ANGLE) -> Edges:
     """[m] how far past each sole edge a COM displaced from rest can be recovered, the flywheel
     turned by `angle` [rad] or the stance hip's range, whichever is less (negative: the ankle's
     torque limit stops it short of the edge by more than the flywheel reaches)."""
-    m = model.controller_model(p)
-    d = mujoco.MjData(m)
-    d.qpos[:] = [j.nominal for j in p.joints]
-    mujoco.mj_forward(m, d)
+    m, d = _nominal(p)
     mass, com_height = float(m.body_subtreemass[0]), float(d.subtree_com[0][2])
     inertia = _composite_inertia(m, d, flywheel)
     joints = {j.name: j for j in p.joints}

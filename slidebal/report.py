@@ -1,13 +1,16 @@
 """The report of a sweep folder, rebuilt from its files alone (cells.parquet or cells.csv, and
 config.resolved.json if present): PNG figures and a one-page report.html.
 
-- basin.png: success rate over dx x dy, one panel per controller, the support polygon (dashed) and
-  the capture bound (dotted: slidebal.capture, how far past each edge a recovery from rest is
-  physically possible) drawn on, with each panel's basin area [m^2] (success rate x cell area,
-  summed), the sliding/static ratio, and per panel how far past each edge it recovers, also as a
-  share of the bound;
-- settle_time.png: mean settle time of the successful cells over dx x dy, same panels;
-- outcome.png (cells with an outcome column): each dx x dy cell's most frequent outcome (recovered,
+- basin.png: success rate over the map's two axes (`map_axes`: dx x dy where both vary, else the
+  first two other varied numeric parameters with >= 3 values, such as dx x vx or push_force x
+  push_angle), one panel per controller, with each panel's basin area (success rate x cell area,
+  summed, in the axes' units) and the sliding/static ratio. A dx x dy map draws the support polygon
+  (dashed) and the capture bound (dotted: slidebal.capture, how far past each edge a recovery from
+  rest is physically possible) and the report says per panel how far past each edge it recovers,
+  also as a share of the bound; a dx x vx (dy x vy) map draws the same edges as capture-point lines
+  dx + vx / omega = edge (the moving COM's capture point, omega = sqrt(g / z));
+- settle_time.png: mean settle time of the successful cells over the map, same panels;
+- outcome.png (cells with an outcome column): each map cell's most frequent outcome (recovered,
   fell, unsettled, posture, legs_collided, foot_slipped; a fall's cause left out), same panels;
 - success_vs_<parameter>.png: success rate against each other varied parameter with >= 3 values
   (e.g. mass_error), one line per combination of the varied parameters with few values
@@ -36,7 +39,8 @@ from slidebal.errors import InputError, first_line
 from slidebal.simulator import CORE_METRICS
 from slidebal.store import CELLS, RESOLVED
 
-MAP = ("dx", "dy")  # [m] the basin map's axes
+MAP = ("dx", "dy")  # [m] the basin map's axes where both vary (map_axes)
+VELOCITY = {"dx": "vx", "dy": "vy"}  # [m/s] the COM velocity along each displacement
 PANEL = "controller"
 SAMPLE = "sample"  # the column of a sampled setting's draw index (grid.expand)
 CASE = "case"  # the column of a config's [[case]] name
@@ -68,16 +72,55 @@ def capture_bound():
     return capture.bound()
 
 
-def _draw_limits(ax, bound) -> None:
-    """The sole (dashed) and, where known, the capture bound around it (dotted) on a dx x dy map."""
+@functools.cache
+def _omega() -> float:
+    """[1/s] slidebal.capture.omega() of the biped, the model's COM height 1.027 m where MuJoCo does not import."""
+    try:
+        from slidebal import capture
+    except ImportError:
+        return float(np.sqrt(9.81 / 1.027))
+    return capture.omega()
+
+
+def map_axes(cells: pd.DataFrame, names: list[str]) -> tuple[str, str] | None:
+    """The basin map's (x, y) axes among the varied parameters `names`: MAP where both vary, else
+    the first two numeric ones with >= 3 values but the panels' (None: no map)."""
+    if all(m in names for m in MAP):
+        return MAP
+    numeric = [n for n in names if n != PANEL and pd.api.types.is_numeric_dtype(cells[n]) and cells[n].nunique() >= 3]
+    return (numeric[0], numeric[1]) if len(numeric) >= 2 else None
+
+
+def _draw_limits(ax, axes: tuple[str, str], bound) -> None:
+    """The sole (dashed) and, where known, the capture bound around it (dotted): a rectangle on a
+    dx x dy map, the capture-point lines x + v / omega = edge on a dx x vx or dy x vy map."""
     x_min, x_max, y_min, y_max = support_polygon()
-    ax.add_patch(Rectangle((x_min, y_min), x_max - x_min, y_max - y_min, fill=False, ec="white", lw=1.5, ls="--"))
-    if bound is not None:
-        x0, x1, y0, y1 = x_min - bound.heel, x_max + bound.toe, y_min - bound.swing, y_max + bound.stance
-        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="white", lw=1.2, ls=":"))
+    if axes == MAP:
+        ax.add_patch(Rectangle((x_min, y_min), x_max - x_min, y_max - y_min, fill=False, ec="white", lw=1.5, ls="--"))
+        if bound is not None:
+            x0, x1, y0, y1 = x_min - bound.heel, x_max + bound.toe, y_min - bound.swing, y_max + bound.stance
+            ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="white", lw=1.2, ls=":"))
+    elif axes in VELOCITY.items():
+        low, high = (x_min, x_max) if axes[0] == "dx" else (y_min, y_max)
+        lines = {"--": (low, high)}
+        if bound is not None:
+            back, ahead = (bound.heel, bound.toe) if axes[0] == "dx" else (bound.swing, bound.stance)
+            lines[":"] = (low - back, high + ahead)
+        x, y = ax.get_xlim(), ax.get_ylim()
+        for style, edges in lines.items():
+            for edge in edges:  # v = omega (edge - x)
+                ax.plot(x, [_omega() * (edge - v) for v in x], color="white", lw=1.2, ls=style)
+        ax.set(xlim=x, ylim=y)
 
 
-LIMITS = "dashed: the sole; dotted: the capture bound (docs/capture_bound.md)"
+def _limits_note(axes: tuple[str, str]) -> str:
+    """The figure caption's key to _draw_limits' lines ('' where it draws none)."""
+    if axes == MAP:
+        return "dashed: the sole; dotted: the capture bound (docs/capture_bound.md)"
+    if axes in VELOCITY.items():
+        return (f"capture point {axes[0]} + {axes[1]} / omega (omega = {_omega():.2f} 1/s) at the sole's edges (dashed) "
+                "and the capture bound's (dotted; docs/capture_bound.md)")
+    return ""
 
 
 def reach_past_edges(cells: pd.DataFrame) -> dict[str, tuple[float, float, float, float]]:
@@ -217,34 +260,42 @@ def _panels(cells: pd.DataFrame) -> list[tuple[str, pd.DataFrame]]:
     return [(str(name), group) for name, group in cells.groupby(PANEL, sort=False)]
 
 
-def _map(cells: pd.DataFrame, metric: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(dx values, dy values, (n_dy, n_dx) mean of metric) over the cells of one panel."""
-    table = cells.groupby(list(MAP))[metric].mean().unstack(MAP[0])
+def _map(cells: pd.DataFrame, metric: str, axes: tuple[str, str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x values, y values, (n_y, n_x) mean of metric) over the cells of one panel."""
+    table = cells.groupby(list(axes))[metric].mean().unstack(axes[0])
     return table.columns.to_numpy(float), table.index.to_numpy(float), table.to_numpy(float)
 
 
-def basin_areas(cells: pd.DataFrame) -> dict[str, float]:
-    """Panel name -> area [m^2] of its basin: sum over dx x dy cells of success rate x cell area."""
+def basin_areas(cells: pd.DataFrame, axes: tuple[str, str] = MAP) -> dict[str, float]:
+    """Panel name -> area of its basin (m^2 on dx x dy, the axes' units' product else): sum over the
+    map's cells of success rate x cell area."""
     areas = {}
     for name, group in _panels(cells):
-        xs, ys, rate = _map(group.assign(success=group["success"].astype(float)), "success")
-        widths = np.outer(np.diff(_edges(ys)), np.diff(_edges(xs)))  # (n_dy, n_dx) [m^2]
+        xs, ys, rate = _map(group.assign(success=group["success"].astype(float)), "success", axes)
+        widths = np.outer(np.diff(_edges(ys)), np.diff(_edges(xs)))  # (n_y, n_x) cell areas
         areas[name] = float(np.nansum(rate * widths))
     return areas
 
 
-def _map_figure(cells: pd.DataFrame, metric: str, title: str, units: dict, color_label: str, vmax=None) -> Figure:
+def _map_panel(ax, name: str, axes: tuple[str, str], units: dict, bound) -> None:
+    """A map panel's title, labels and limit lines (equal scales on dx x dy only)."""
+    ax.set(title=name, xlabel=_label(axes[0], units), ylabel=_label(axes[1], units),
+           aspect="equal" if axes == MAP else "auto")
+    _draw_limits(ax, axes, bound)
+
+
+def _map_figure(cells: pd.DataFrame, axes: tuple[str, str], metric: str, title: str, units: dict, color_label: str,
+                vmax=None) -> Figure:
     panels = _panels(cells.assign(**{metric: cells[metric].astype(float)}))
     figure = Figure(figsize=(4.2 * len(panels) + 1, 4), layout="constrained")
-    axes = figure.subplots(1, len(panels), squeeze=False)[0]
+    subplots = figure.subplots(1, len(panels), squeeze=False)[0]
     bound = capture_bound()
-    for ax, (name, group) in zip(axes, panels):
-        xs, ys, values = _map(group, metric)
+    for ax, (name, group) in zip(subplots, panels):
+        xs, ys, values = _map(group, metric, axes)
         mesh = ax.pcolormesh(_edges(xs), _edges(ys), values, vmin=0, vmax=vmax, cmap="viridis")
-        _draw_limits(ax, bound)
-        ax.set(title=name, xlabel=_label(MAP[0], units), ylabel=_label(MAP[1], units), aspect="equal")
-    figure.colorbar(mesh, ax=list(axes), label=color_label)
-    figure.suptitle(f"{title}\n{LIMITS}", fontsize="medium")
+        _map_panel(ax, name, axes, units, bound)
+    figure.colorbar(mesh, ax=list(subplots), label=color_label)
+    figure.suptitle(f"{title}\n{_limits_note(axes)}", fontsize="medium")
     return figure
 
 
@@ -253,32 +304,31 @@ OUTCOME_COLORS = {"recovered": "#2ca02c", "fell": "#7f7f7f", "unsettled": "#ff7f
                   "legs_collided": "#d62728", "foot_slipped": "#1f77b4"}  # the simulator's outcomes, a colour each
 
 
-def _outcome_figure(cells: pd.DataFrame, units: dict) -> Figure:
+def _outcome_figure(cells: pd.DataFrame, axes: tuple[str, str], units: dict) -> Figure:
     kinds = list(OUTCOME_COLORS) + sorted(set(cells[OUTCOME].str.split(":").str[0]) - set(OUTCOME_COLORS))
     code = cells[OUTCOME].str.split(":").str[0].map({k: i for i, k in enumerate(kinds)})
     panels = _panels(cells.assign(**{OUTCOME: code}))
     figure = Figure(figsize=(4.2 * len(panels) + 1.8, 4), layout="constrained")
-    axes = figure.subplots(1, len(panels), squeeze=False)[0]
     colors = [OUTCOME_COLORS.get(k, "#bcbd22") for k in kinds]
     cmap = matplotlib.colors.ListedColormap(colors)
     bound = capture_bound()
-    for ax, (name, group) in zip(axes, panels):
-        table = group.groupby(list(MAP))[OUTCOME].agg(lambda v: v.mode().iloc[0]).unstack(MAP[0])
+    for ax, (name, group) in zip(figure.subplots(1, len(panels), squeeze=False)[0], panels):
+        table = group.groupby(list(axes))[OUTCOME].agg(lambda v: v.mode().iloc[0]).unstack(axes[0])
         xs, ys = table.columns.to_numpy(float), table.index.to_numpy(float)
         ax.pcolormesh(_edges(xs), _edges(ys), table.to_numpy(float), cmap=cmap, vmin=-0.5, vmax=len(kinds) - 0.5)
-        _draw_limits(ax, bound)
-        ax.set(title=name, xlabel=_label(MAP[0], units), ylabel=_label(MAP[1], units), aspect="equal")
+        _map_panel(ax, name, axes, units, bound)
     handles = [Rectangle((0, 0), 1, 1, color=c) for c in colors]
     figure.legend(handles, kinds, loc="outside right upper", title="outcome")
-    figure.suptitle(f"outcome of each cell (most frequent where several share a displacement)\n{LIMITS}", fontsize="medium")
+    figure.suptitle(f"outcome of each cell (most frequent where several share a map cell)\n{_limits_note(axes)}",
+                    fontsize="medium")
     return figure
 
 
-def _curve_figures(cells: pd.DataFrame, names: list[str], units: dict) -> dict[str, Figure]:
-    """success_vs_<p>.png for each varied parameter p but dx, dy with >= 3 values."""
+def _curve_figures(cells: pd.DataFrame, names: list[str], units: dict, axes=()) -> dict[str, Figure]:
+    """success_vs_<p>.png for each varied parameter p but dx, dy and the map's axes with >= 3 values."""
     figures = {}
     splitting = [n for n in names if cells[n].nunique() <= FEW]
-    for x in [n for n in names if n not in MAP and cells[n].nunique() >= 3]:
+    for x in [n for n in names if n not in (*MAP, *axes) and cells[n].nunique() >= 3]:
         lines = [n for n in splitting if n != x]
         figure = Figure(figsize=(5.5, 3.8), layout="constrained")
         ax = figure.subplots()
@@ -294,8 +344,9 @@ def _curve_figures(cells: pd.DataFrame, names: list[str], units: dict) -> dict[s
     return figures
 
 
-def summary(cells: pd.DataFrame, has_map: bool) -> pd.DataFrame:
-    """One row per panel (and case, if any): cells, success and fall rates, median settle time, worst margin."""
+def summary(cells: pd.DataFrame, axes: tuple[str, str] | None, units: dict[str, str]) -> pd.DataFrame:
+    """One row per panel (and case, if any): cells, success and fall rates, median settle time, worst
+    margin, and on a map (axes) without cases its basin area."""
     keys = [k for k in (CASE, PANEL) if k in cells]
     grouped = cells.groupby(keys, sort=False) if keys else cells.groupby(lambda _: "all cells")
     table = grouped.agg(
@@ -307,8 +358,9 @@ def summary(cells: pd.DataFrame, has_map: bool) -> pd.DataFrame:
             "min FRI margin": ("min_fri_margin", "min"),
         }
     )
-    if has_map and CASE not in cells:
-        table["basin area [m^2]"] = pd.Series(basin_areas(cells))
+    if axes is not None and CASE not in cells:
+        unit = "m^2" if axes == MAP else " ".join(units.get(a) or "1" for a in axes)
+        table[f"basin area [{unit}]"] = pd.Series(basin_areas(cells, axes))
     if OUTCOME in cells:
         table["outcomes"] = grouped[OUTCOME].agg(
             lambda v: ", ".join(f"{k} {n}" for k, n in v.str.split(":").str[0].value_counts().items()))
@@ -320,21 +372,22 @@ def build_report(folder: pathlib.Path) -> pathlib.Path:
     folder = pathlib.Path(folder)
     cells, resolved = read(folder)
     names, units = varied(cells, resolved), _units(resolved)
-    has_map = all(m in names for m in MAP)
     sampled = _sampled(cells, resolved) if SAMPLE in cells else {}
-    figures = _curve_figures(cells, [n for n in names if n not in sampled], units)
+    axes = map_axes(cells, [n for n in names if n not in sampled])
+    figures = _curve_figures(cells, [n for n in names if n not in sampled], units, axes or ())
     notes, best = [], None
     if sampled:
         table = sample_table(cells, list(sampled))
         figures["samples.png"] = _samples_figure(table, sampled, units)
         best = table.head(BEST)
-    if has_map:
-        others = [n for n in names if n not in (*MAP, PANEL)]
+    if axes is not None:
+        others = [n for n in names if n not in (*axes, PANEL)]
         mean_over = f" (mean over {', '.join(others)})" if others else ""
-        figures["basin.png"] = _map_figure(cells, "success", f"basin of attraction{mean_over}", units, "success rate", 1)
+        figures["basin.png"] = _map_figure(cells, axes, "success", f"basin of attraction{mean_over}", units,
+                                           "success rate", 1)
         settled = cells[cells["success"].astype(bool)]
         figures["settle_time.png"] = _map_figure(
-            cells.assign(settle_time=cells["settle_time"].where(cells["success"].astype(bool))),
+            cells.assign(settle_time=cells["settle_time"].where(cells["success"].astype(bool))), axes,
             "settle_time",
             f"settle time of successful cells{mean_over}",
             units,
@@ -342,16 +395,16 @@ def build_report(folder: pathlib.Path) -> pathlib.Path:
             settled["settle_time"].max() if len(settled) else None,
         )
         if OUTCOME in cells:
-            figures["outcome.png"] = _outcome_figure(cells, units)
-        bound = capture_bound()
-        notes += [_reach_note(name, reach, bound) for name, reach in reach_past_edges(cells).items()]
-        areas = basin_areas(cells)
+            figures["outcome.png"] = _outcome_figure(cells, axes, units)
+        if axes == MAP:
+            notes += [_reach_note(name, reach, capture_bound()) for name, reach in reach_past_edges(cells).items()]
+        areas = basin_areas(cells, axes)
         if all(name in areas for name in RATIO) and areas[RATIO[1]] > 0:
             notes.append(f"basin area ratio {RATIO[0]}/{RATIO[1]}: {areas[RATIO[0]] / areas[RATIO[1]]:.2f}")
     for name, figure in figures.items():
         figure.savefig(folder / name, dpi=110)
     title = resolved.get("config", {}).get("name", folder.name)
-    page = _html(title, summary(cells, has_map), notes, list(figures), resolved, best)
+    page = _html(title, summary(cells, axes, units), notes, list(figures), resolved, best)
     (folder / REPORT).write_text(page)
     return folder / REPORT
 

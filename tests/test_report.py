@@ -1,5 +1,6 @@
 import shutil
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -41,7 +42,7 @@ def test_cases_get_a_row_each(tmp_path):
     }
     run_sweep(table, out=str(tmp_path / "out"), progress_bar=False)
     cells, _ = report.read(tmp_path / "out")
-    assert len(report.summary(cells, has_map=False)) == 4
+    assert len(report.summary(cells, None, {})) == 4
 
 
 def test_basin_area_is_success_times_cell_area():
@@ -125,3 +126,36 @@ def test_a_damaged_cells_parquet_falls_back_to_cells_csv(fake_sweep, tmp_path):
     (out / "cells.parquet").write_bytes(b"PAR1 cut short")
     cells, _ = report.read(out)
     pd.testing.assert_frame_equal(cells, pd.read_csv(out / "cells.csv"))
+
+
+def test_the_map_takes_dx_dy_where_both_vary_else_two_other_axes_with_three_values():
+    grid = pd.MultiIndex.from_product([[0.0, 0.1, 0.2], [-0.2, 0.0, 0.2], [0.8, 1.0, 1.2], [0, 1]],
+                                      names=["dx", "vx", "mass_error", "sliding"]).to_frame(index=False)
+    cells = grid.assign(controller="sliding", dy=0.0)
+    assert report.map_axes(cells, ["dx", "vx", "mass_error", "sliding", "controller"]) == ("dx", "vx")
+    assert report.map_axes(cells.assign(dy=cells["vx"]), ["dx", "dy", "vx"]) == ("dx", "dy")
+    assert report.map_axes(cells, ["mass_error", "sliding"]) is None  # sliding: 2 values, no axis
+
+
+def test_a_dx_vx_report_maps_the_basin_with_the_capture_point_lines(tmp_path):
+    """A position-velocity basin: its map and area in the axes' units; no reach past the sole's
+    edges (a dx x dy note); the caption names the capture-point lines."""
+    dx, vx = (a.ravel() for a in np.meshgrid([0.0, 0.1, 0.2], [-0.4, 0.0, 0.4]))
+    success = dx + vx / report._omega() < 0.2  # [m] capture point behind the toe
+    cells = pd.DataFrame({"cell_id": [f"c{i}" for i in range(9)], "controller": "sliding", "dx": dx, "vx": vx,
+                          "success": success, "fell": ~success, "fall_time": np.nan, "settle_time": 1.0,
+                          "min_fri_margin": 0.01})
+    cells.to_csv(tmp_path / "cells.csv", index=False)
+    page = report.build_report(tmp_path).read_text()
+    assert (tmp_path / "basin.png").stat().st_size > 1000 and "farthest recovery" not in page
+    assert report.basin_areas(cells, ("dx", "vx"))["sliding"] == pytest.approx(success.sum() * 0.1 * 0.4)
+    ax = report._map_figure(cells, ("dx", "vx"), "success", "basin", {}, "success rate", 1).axes[0]
+    x_min, x_max, _, _ = report.support_polygon()
+    bound = report.capture_bound()
+    edges = {line.get_linestyle(): [] for line in ax.lines}
+    for line in ax.lines:  # each a line vx = -omega (dx - edge): read its edge where vx = 0
+        (x0, x1), (v0, v1) = line.get_data()
+        edges[line.get_linestyle()].append(x0 - v0 * (x1 - x0) / (v1 - v0))
+        assert (v1 - v0) / (x1 - x0) == pytest.approx(-report._omega())
+    assert sorted(edges["--"]) == pytest.approx([x_min, x_max])
+    assert sorted(edges[":"]) == pytest.approx([x_min - bound.heel, x_max + bound.toe])
