@@ -118,8 +118,8 @@ def _limits_note(axes: tuple[str, str]) -> str:
     if axes == MAP:
         return "dashed: the sole; dotted: the capture bound (docs/capture_bound.md)"
     if axes in VELOCITY.items():
-        return (f"capture point {axes[0]} + {axes[1]} / omega (omega = {_omega():.2f} 1/s) at the sole's edges (dashed) "
-                "and the capture bound's (dotted; docs/capture_bound.md)")
+        return (f"capture point {axes[0]} + {axes[1]} / omega ({_omega():.2f} 1/s) on a sole edge (dashed), "
+                "on the capture bound (dotted)")
     return ""
 
 

@@ -3,10 +3,13 @@
 import dataclasses
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import slidebal  # noqa: F401
+from slidebal import kinematics, model
+from slidebal._mjx_import import mjx
 from slidebal.errors import InputError
 from slidebal.params import BipedParams
 from slidebal.qp import solve_qp_fixed
@@ -23,9 +26,13 @@ SETTINGS = Settings(duration=0.04, trace_every=2, dtype="float64")
 
 @pytest.fixture(scope="module")
 def cells():
-    c = cell.defaults(2)
-    c["dx"][:], c["dy"][:] = [0.05, 0.0], [0.0, 0.07]
-    c["controller"][:] = [0, 1]
+    """Two leans from rest and a third cell moving and pushed: an initial COM velocity and 500 N on
+    the trunk from 10 to 30 ms (4 mm off the unpushed path by 40 ms)."""
+    c = cell.defaults(3)
+    c["dx"][:], c["dy"][:] = [0.05, 0.0, 0.03], [0.0, 0.07, -0.02]
+    c["controller"][:] = [0, 1, 0]
+    c["lean"][2], c["vx"][2], c["vy"][2] = cell.LEANS.index("upright"), 0.15, -0.1
+    c["push_force"][2], c["push_angle"][2], c["push_time"][2], c["push_duration"][2] = 500.0, 120.0, 0.01, 0.02
     return c
 
 
@@ -37,7 +44,7 @@ def jax_run(cells):
 @pytest.mark.mjx
 def test_backends_follow_the_same_com_trajectory(cells, jax_run):
     _, trace = jax_run
-    for i in range(2):
+    for i in range(3):
         _, ref = rollout_cpu.episode_cpu({k: v[i] for k, v in cells.items()}, SETTINGS, keep_trace=True)
         np.testing.assert_allclose(np.asarray(trace.t[i]), ref.t, atol=1e-6)
         deviation = np.abs(np.asarray(trace.com[i]) - ref.com).max()
@@ -55,10 +62,36 @@ def test_jax_metrics_are_finite_and_complete(jax_run):
 @pytest.mark.mjx
 def test_a_batch_of_static_instances_runs_its_episodes_as_a_mixed_batch_does(cells, jax_run):
     """The same compiled program on a batch with no sliding instance (its QP skipped)."""
-    static = {k: np.repeat(v[1:], 2) for k, v in cells.items()}
+    static = {k: np.repeat(v[1:2], 3) for k, v in cells.items()}  # the mixed batch's shape: its program
     _, trace = jax.device_get(rollout_jax.rollout(static, SETTINGS, keep_trace=True))
     np.testing.assert_array_equal(np.asarray(trace.com[0]), np.asarray(jax_run[1].com[1]))
     np.testing.assert_array_equal(np.asarray(trace.tau[1]), np.asarray(jax_run[1].tau[1]))
+
+
+@pytest.mark.mjx
+def test_the_mjx_start_has_the_asked_com_velocity_and_the_stance_foot_at_rest(cells):
+    """rollout_jax.initial_data: MJX's own whole-body COM velocity (mjx.subtree_vel) is the cell's
+    (vx, vy), the stance foot's free joint at rest, and the state is the cpu backend's start."""
+    p = dataclasses.replace(BipedParams(), timestep=SETTINGS.sim_dt)
+    m = model.plant_model(p)
+    with jax.enable_x64(True):
+        base = kinematics.chain_from_model(model.controller_model(p), jnp.float64)
+
+        @jax.jit
+        def start(cells):
+            ctx = jax.tree.map(lambda x: x[2], episode.context(cells, p, base, jnp.float64))
+            mx = mjx.put_model(m)
+            d = rollout_jax.initial_data(mx, m, base, ctx, p)
+            d = mjx.subtree_vel(mx, mjx.com_vel(mx, mjx.com_pos(mx, d)))
+            return d.qpos, d.qvel, d._impl.subtree_linvel[1]
+
+        qpos, qvel, com_velocity = jax.device_get(start(cells))
+    np.testing.assert_allclose(com_velocity[:2], [cells["vx"][2], cells["vy"][2]], atol=1e-12)
+    np.testing.assert_array_equal(qvel[:6], 0.0)
+    log = []
+    rollout_cpu.episode_cpu({k: v[2] for k, v in cells.items()}, SETTINGS, step_log=log)
+    np.testing.assert_allclose(qpos, log[0].qpos, atol=1e-15)
+    np.testing.assert_allclose(qvel, log[0].qvel, atol=1e-15)
 
 
 def test_the_control_step_qp_is_skipped_for_a_batch_without_sliding_instances():
@@ -83,7 +116,7 @@ def test_the_control_step_qp_is_skipped_for_a_batch_without_sliding_instances():
 
 def test_cpu_simulator_runs_a_batch(cells):
     out = BipedSimulator("cpu").run(cells, Settings(duration=0.01))
-    assert set(out) == set(BipedSimulator.metrics) and all(len(v) == 2 for v in out.values())
+    assert set(out) == set(BipedSimulator.metrics) and all(len(v) == 3 for v in out.values())
     assert not out["fell"][0]
 
 
