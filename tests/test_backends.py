@@ -27,7 +27,8 @@ SETTINGS = Settings(duration=0.04, trace_every=2, dtype="float64")
 @pytest.fixture(scope="module")
 def cells():
     """Two leans from rest and a third cell moving and pushed: an initial COM velocity and 500 N on
-    the trunk from 10 to 30 ms (4 mm off the unpushed path by 40 ms)."""
+    the trunk from 10 to 30 ms (2.0 mm off the unpushed path by 40 ms on the cpu backend: four times
+    the COM comparison's tolerance)."""
     c = cell.defaults(3)
     c["dx"][:], c["dy"][:] = [0.05, 0.0, 0.03], [0.0, 0.07, -0.02]
     c["controller"][:] = [0, 1, 0]
