@@ -108,7 +108,8 @@ def initial_qvel(chain: kinematics.Chain, qpos, axes, v):
     velocity is what the lean's turn about the ankle gives; v = 0 gives zeros.
     """
     def com(q):  # (3,) [m] whole-body COM, welded frame
-        return unrolled.matmul(chain.mass / jnp.sum(chain.mass), kinematics.link_coms(chain, kinematics.forward(chain, q)))
+        links = kinematics.link_coms(chain, kinematics.forward(chain, q))  # (L, 3) [m]
+        return unrolled.matmul(chain.mass / jnp.sum(chain.mass), links)
 
     rates = unrolled.matmul(_quat_to_mat(qpos[3:7]), jax.jacfwd(com)(qpos[N_FREE_Q:]))  # (3, 12) world
     a_dot = jnp.linalg.solve(unrolled.matmul(rates[:2], axes), jnp.asarray(v, qpos.dtype))

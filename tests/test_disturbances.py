@@ -12,7 +12,7 @@ import pytest
 
 from slidebal import kinematics, model, plant, posture
 from slidebal.params import BipedParams
-from slidebal.sim import cell, episode, rollout_cpu
+from slidebal.sim import cell, rollout_cpu
 from slidebal.simulator import Settings
 
 ONE_STEP = Settings(duration=0.002, dtype="float64")
@@ -79,7 +79,10 @@ def test_the_start_moves_along_the_lean(lean):
     with jax.enable_x64(True):
         chain = kinematics.chain_from_model(model.controller_model(), jnp.float64)
         q_nom = posture.nominal(chain)
-        at = lambda t: np.asarray(posture.displaced(chain, q_nom, dx + vx * t, dy + vy * t, lean == "upright"))  # noqa: E731
+
+        def at(t):  # (12,) [rad] the displaced posture at time t [s] of the moving displacement
+            return np.asarray(posture.displaced(chain, q_nom, dx + vx * t, dy + vy * t, lean == "upright"))
+
         h = 1e-5  # [s]
         rates = (at(h) - at(-h)) / (2 * h)  # (12,) [rad/s]
     np.testing.assert_allclose(s.qvel[plant.N_FREE_V:], rates, atol=5e-3 * np.abs(rates).max())
