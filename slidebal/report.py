@@ -324,11 +324,11 @@ def _outcome_figure(cells: pd.DataFrame, axes: tuple[str, str], units: dict) -> 
     return figure
 
 
-def _curve_figures(cells: pd.DataFrame, names: list[str], units: dict, axes=()) -> dict[str, Figure]:
-    """success_vs_<p>.png for each varied parameter p but dx, dy and the map's axes with >= 3 values."""
+def _curve_figures(cells: pd.DataFrame, names: list[str], units: dict) -> dict[str, Figure]:
+    """success_vs_<p>.png for each varied parameter p but dx, dy with >= 3 values."""
     figures = {}
     splitting = [n for n in names if cells[n].nunique() <= FEW]
-    for x in [n for n in names if n not in (*MAP, *axes) and cells[n].nunique() >= 3]:
+    for x in [n for n in names if n not in MAP and cells[n].nunique() >= 3]:
         lines = [n for n in splitting if n != x]
         figure = Figure(figsize=(5.5, 3.8), layout="constrained")
         ax = figure.subplots()
@@ -374,7 +374,7 @@ def build_report(folder: pathlib.Path) -> pathlib.Path:
     names, units = varied(cells, resolved), _units(resolved)
     sampled = _sampled(cells, resolved) if SAMPLE in cells else {}
     axes = map_axes(cells, [n for n in names if n not in sampled])
-    figures = _curve_figures(cells, [n for n in names if n not in sampled], units, axes or ())
+    figures = _curve_figures(cells, [n for n in names if n not in sampled], units)
     notes, best = [], None
     if sampled:
         table = sample_table(cells, list(sampled))
