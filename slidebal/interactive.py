@@ -1,7 +1,8 @@
-"""The report's interactive maps (Plotly): a dx x dy heatmap, one panel per controller, with the
-sole (dashed) and the capture bound (dotted) drawn on. Hovering a pixel shows its cells' metrics,
-outcome and the `slidebal run` command that replays each (slidebal.replay); clicking it keeps that
-text in a box below the map, where the command can be copied. The first map of a page carries
+"""The report's interactive maps (Plotly): a heatmap over the report's map axes (report.map_axes),
+one panel per controller, with the sole (dashed) and the capture bound (dotted) drawn on as
+report.limit_shapes gives them. Hovering a pixel shows its cells' metrics, outcome and the
+`slidebal run` command that replays each (slidebal.replay); clicking it keeps that text in a box
+below the map, where the command can be copied. The first map of a page carries
 plotly.js, so the page reads with no network.
 """
 
@@ -24,7 +25,7 @@ METRIC_UNITS = {"fall_time": "s", "settle_time": "s", "slack_time": "s", "min_fr
                 "max_com_error": "m"}  # the biped's (docs/sweeps.md) and the fake plant's metrics; the rest have none
 SHOWN_APART = ("outcome", "fall_cause")  # the outcome gets a line of its own, which names a fall's cause
 BOX = "-cell"  # the id of a map's click box: the map's id and this
-LINES = {"--": "dash", ":": "dot"}  # report.limit_rectangles' line styles in Plotly's words
+LINES = {"--": "dash", ":": "dot"}  # report.limit_shapes' line styles in Plotly's words
 BACKGROUND, GRID = "#404040", "#5a5a5a"  # dark, so that the white sole and bound show outside the grid too
 
 
@@ -33,10 +34,24 @@ class Panel:
     """One controller's pixels."""
 
     name: str
-    xs: np.ndarray  # (n_dx,) [m] the dx of each column
-    ys: np.ndarray  # (n_dy,) [m] the dy of each row
-    values: np.ndarray  # (n_dy, n_dx) the pixel's colour value (a mean, or an outcome's index)
-    texts: np.ndarray  # (n_dy, n_dx) str: the pixel's cells, as `pixel_text` writes them
+    xs: np.ndarray  # (n_x,) the x axis' value of each column
+    ys: np.ndarray  # (n_y,) the y axis' value of each row
+    values: np.ndarray  # (n_y, n_x) the pixel's colour value (a mean, or an outcome's index)
+    texts: np.ndarray  # (n_y, n_x) str: the pixel's cells, as `pixel_text` writes them
+    limits: list  # report.Limit shapes (kind "rect" or "line", x0, x1, y0, y1, style "--" or ":") drawn on it
+
+
+@dataclasses.dataclass(frozen=True)
+class Axis:
+    """A map axis: the parameter, its unit ('' for none) and the axis title."""
+
+    name: str
+    unit: str
+    label: str
+
+    def at(self, value: float) -> str:
+        """A pixel's coordinate in words: 'dx 0.1 m'."""
+        return f"{self.name} {value:g} {self.unit}".rstrip()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,7 +86,7 @@ def cell_text(row: pd.Series, metrics: list[str], varied: list[str], command: st
     shown = [f"{m} {_number(row[m], METRIC_UNITS.get(m, ''))}" for m in metrics if m in row and m not in SHOWN_APART]
     lines += [", ".join(shown[i:i + PER_LINE]) for i in range(0, len(shown), PER_LINE)]
     lines.append(f"replay: {command}" if command else "replay: none (`slidebal run` replays cells of the biped "
-                 "plant, from the folder's config.resolved.json)")
+                 "plant that have every parameter this version has, from the folder's config.resolved.json)")
     return "\n".join(lines)
 
 
@@ -97,22 +112,24 @@ def _scale(colours: Colours) -> dict:
                 colorbar=dict(title=colours.label, tickvals=list(range(n)), ticktext=list(colours.kinds)))
 
 
-def figure(panels: list[Panel], title: str, colours: Colours, rectangles, labels: tuple[str, str]) -> go.Figure:
-    """The map's figure. rectangles: ((x0, x1, y0, y1) [m], line style '--' or ':') drawn on every panel."""
+def figure(panels: list[Panel], title: str, colours: Colours, axes: tuple[Axis, Axis], equal_scales: bool) -> go.Figure:
+    """The map's figure over axes (x, y), each panel's limits drawn on; equal_scales: one unit as
+    long on both axes (a dx x dy map)."""
     fig = make_subplots(1, len(panels), subplot_titles=[p.name for p in panels], horizontal_spacing=0.08)
     for i, panel in enumerate(panels, start=1):
-        texts = np.array([[f"{panel.name}, dx {x:g} m, dy {y:g} m: {colours.describe(value)}\n{text}"
+        texts = np.array([[f"{panel.name}, {axes[0].at(x)}, {axes[1].at(y)}: {colours.describe(value)}\n{text}"
                            for x, value, text in zip(panel.xs, values, row)]
-                          for y, values, row in zip(panel.ys, panel.values, panel.texts)], dtype=object)  # (n_dy, n_dx)
+                          for y, values, row in zip(panel.ys, panel.values, panel.texts)], dtype=object)  # (n_y, n_x)
         fig.add_trace(go.Heatmap(
             x=panel.xs, y=panel.ys, z=panel.values, coloraxis="coloraxis",
             text=np.vectorize(_hover, otypes=[object])(texts), hovertemplate="%{text}<extra></extra>",
         ), 1, i)
-        for (x0, x1, y0, y1), style in rectangles:
-            fig.add_shape(type="rect", x0=x0, x1=x1, y0=y0, y1=y1, line=dict(color="white", width=1.5, dash=LINES[style]),
-                          row=1, col=i)
-        fig.update_xaxes(title_text=labels[0], row=1, col=i)
-        fig.update_yaxes(title_text=labels[1], scaleanchor=f"x{i if i > 1 else ''}", row=1, col=i)
+        for shape in panel.limits:
+            fig.add_shape(type=shape.kind, x0=shape.x0, x1=shape.x1, y0=shape.y0, y1=shape.y1,
+                          line=dict(color="white", width=1.5, dash=LINES[shape.style]), row=1, col=i)
+        fig.update_xaxes(title_text=axes[0].label, row=1, col=i)
+        fig.update_yaxes(title_text=axes[1].label, scaleanchor=f"x{i if i > 1 else ''}" if equal_scales else None,
+                         row=1, col=i)
     fig.update_layout(title=dict(text=html.escape(title), font=dict(size=14)), coloraxis=_scale(colours),
                       height=480, margin=dict(t=90), plot_bgcolor=BACKGROUND,
                       hoverlabel=dict(align="left", font=dict(family="monospace", size=11)))

@@ -1,13 +1,16 @@
 """The report of a sweep folder, rebuilt from its files alone (cells.parquet or cells.csv, and
 config.resolved.json if present): PNG figures and a one-page report.html.
 
-- basin.png: success rate over dx x dy, one panel per controller, the support polygon (dashed) and
-  the capture bound (dotted: slidebal.capture, how far past each edge a recovery from rest is
-  physically possible) drawn on, with each panel's basin area [m^2] (success rate x cell area,
-  summed), the sliding/static ratio, and per panel how far past each edge it recovers, also as a
-  share of the bound;
-- settle_time.png: mean settle time of the successful cells over dx x dy, same panels;
-- outcome.png (cells with an outcome column): each dx x dy cell's most frequent outcome (recovered,
+- basin.png: success rate over the map's two axes (`map_axes`: dx x dy where both vary, else the
+  first two other varied numeric parameters with >= 3 values, such as dx x vx or push_force x
+  push_angle), one panel per controller, with each panel's basin area (success rate x cell area,
+  summed, in the axes' units) and the sliding/static ratio. A dx x dy map draws the support polygon
+  (dashed) and the capture bound (dotted: slidebal.capture, how far past each edge a recovery from
+  rest is physically possible) and the report says per panel how far past each edge it recovers,
+  also as a share of the bound; a dx x vx (dy x vy) map draws the same edges as capture-point lines
+  dx + vx / omega = edge (the moving COM's capture point, omega = sqrt(g / z));
+- settle_time.png: mean settle time of the successful cells over the map, same panels;
+- outcome.png (cells with an outcome column): each map cell's most frequent outcome (recovered,
   fell, unsettled, posture, legs_collided, foot_slipped; a fall's cause left out), same panels;
 - success_vs_<parameter>.png: success rate against each other varied parameter with >= 3 values
   (e.g. mass_error), one line per combination of the varied parameters with few values
@@ -42,7 +45,8 @@ from slidebal.errors import InputError, first_line
 from slidebal.simulator import CORE_METRICS
 from slidebal.store import CELLS, RESOLVED
 
-MAP = ("dx", "dy")  # [m] the basin map's axes
+MAP = ("dx", "dy")  # [m] the basin map's axes where both vary (map_axes)
+VELOCITY = {"dx": "vx", "dy": "vy"}  # [m/s] the COM velocity along each displacement
 PANEL = "controller"
 SAMPLE = "sample"  # the column of a sampled setting's draw index (grid.expand)
 CASE = "case"  # the column of a config's [[case]] name
@@ -74,22 +78,84 @@ def capture_bound():
     return capture.bound()
 
 
-def limit_rectangles(bound) -> list[tuple[tuple[float, float, float, float], str]]:
-    """((x0, x1, y0, y1) [m], line style) of the sole ("--") and, where known, the capture bound
-    around it (":") on a dx x dy map."""
+@functools.cache
+def _omega() -> float:
+    """[1/s] slidebal.capture.omega() of the biped, the model's COM height 1.027 m where MuJoCo does not import."""
+    try:
+        from slidebal import capture
+    except ImportError:
+        return float(np.sqrt(9.81 / 1.027))
+    return capture.omega()
+
+
+def map_axes(cells: pd.DataFrame, names: list[str]) -> tuple[str, str] | None:
+    """The basin map's (x, y) axes among the varied parameters `names`: MAP where both vary, else
+    the first two numeric ones with >= 3 values but the panels' (None: no map)."""
+    if all(m in names for m in MAP):
+        return MAP
+    numeric = [n for n in names if n != PANEL and pd.api.types.is_numeric_dtype(cells[n]) and cells[n].nunique() >= 3]
+    return (numeric[0], numeric[1]) if len(numeric) >= 2 else None
+
+
+class Limit(NamedTuple):
+    """A limit line of a map, in the map axes' units: a rectangle with corners (x0, y0), (x1, y1)
+    or a line from (x0, y0) to (x1, y1)."""
+
+    kind: str  # "rect" or "line" (Plotly's shape types)
+    x0: float
+    x1: float
+    y0: float
+    y1: float
+    style: str  # "--" the sole's edges, ":" the capture bound's
+
+
+def limit_shapes(axes: tuple[str, str], bound, box: tuple[float, float, float, float]) -> list[Limit]:
+    """The sole (dashed) and, where known, the capture bound around it (dotted) on a map over `axes`
+    whose pixels span box (x_low, x_high, y_low, y_high): rectangles on dx x dy, the capture-point
+    lines x + v / omega = edge on dx x vx or dy x vy (cut to the box), none on other axes."""
     x_min, x_max, y_min, y_max = support_polygon()
-    sole = ((x_min, x_max, y_min, y_max), "--")
-    if bound is None:
-        return [sole]
-    return [sole, ((x_min - bound.heel, x_max + bound.toe, y_min - bound.swing, y_max + bound.stance), ":")]
+    if axes == MAP:
+        shapes = [Limit("rect", x_min, x_max, y_min, y_max, "--")]
+        if bound is not None:
+            shapes.append(Limit("rect", x_min - bound.heel, x_max + bound.toe, y_min - bound.swing,
+                                y_max + bound.stance, ":"))
+        return shapes
+    if axes not in VELOCITY.items():
+        return []
+    low, high = (x_min, x_max) if axes[0] == "dx" else (y_min, y_max)
+    edges = {"--": (low, high)}
+    if bound is not None:
+        back, ahead = (bound.heel, bound.toe) if axes[0] == "dx" else (bound.swing, bound.stance)
+        edges[":"] = (low - back, high + ahead)
+    x_low, x_high, v_low, v_high = box
+    omega = _omega()
+    shapes = []
+    for style, pair in edges.items():
+        for edge in pair:  # v = omega (edge - x): falls through the box from x = edge - v_high / omega
+            x0, x1 = max(x_low, edge - v_high / omega), min(x_high, edge - v_low / omega)
+            if x0 < x1:
+                shapes.append(Limit("line", x0, x1, omega * (edge - x0), omega * (edge - x1), style))
+    return shapes
 
 
-def _draw_limits(ax, bound) -> None:
-    for (x0, x1, y0, y1), style in limit_rectangles(bound):
-        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="white", lw=1.5 if style == "--" else 1.2, ls=style))
+def _draw_limits(ax, shapes: list[Limit]) -> None:
+    for shape in shapes:
+        line = dict(lw=1.5 if shape.style == "--" else 1.2, ls=shape.style)
+        if shape.kind == "rect":
+            corner, width, height = (shape.x0, shape.y0), shape.x1 - shape.x0, shape.y1 - shape.y0
+            ax.add_patch(Rectangle(corner, width, height, fill=False, ec="white", **line))
+        else:
+            ax.plot([shape.x0, shape.x1], [shape.y0, shape.y1], color="white", **line)
 
 
-LIMITS = "dashed: the sole; dotted: the capture bound (docs/capture_bound.md)"
+def _limits_note(axes: tuple[str, str]) -> str:
+    """The figure caption's key to limit_shapes' lines ('' where there are none)."""
+    if axes == MAP:
+        return "dashed: the sole; dotted: the capture bound (docs/capture_bound.md)"
+    if axes in VELOCITY.items():
+        return (f"capture point {axes[0]} + {axes[1]} / omega ({_omega():.2f} 1/s) on a sole edge (dashed), "
+                "on the capture bound (dotted)")
+    return ""
 
 
 def reach_past_edges(cells: pd.DataFrame) -> dict[str, tuple[float, float, float, float]]:
@@ -229,18 +295,19 @@ def _panels(cells: pd.DataFrame) -> list[tuple[str, pd.DataFrame]]:
     return [(str(name), group) for name, group in cells.groupby(PANEL, sort=False)]
 
 
-def _map(cells: pd.DataFrame, metric: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(dx values, dy values, (n_dy, n_dx) mean of metric) over the cells of one panel."""
-    table = cells.groupby(list(MAP))[metric].mean().unstack(MAP[0])
+def _map(cells: pd.DataFrame, metric: str, axes: tuple[str, str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x values, y values, (n_y, n_x) mean of metric) over the cells of one panel."""
+    table = cells.groupby(list(axes))[metric].mean().unstack(axes[0])
     return table.columns.to_numpy(float), table.index.to_numpy(float), table.to_numpy(float)
 
 
-def basin_areas(cells: pd.DataFrame) -> dict[str, float]:
-    """Panel name -> area [m^2] of its basin: sum over dx x dy cells of success rate x cell area."""
+def basin_areas(cells: pd.DataFrame, axes: tuple[str, str] = MAP) -> dict[str, float]:
+    """Panel name -> area of its basin (m^2 on dx x dy, the axes' units' product else): sum over the
+    map's cells of success rate x cell area."""
     areas = {}
     for name, group in _panels(cells):
-        xs, ys, rate = _map(group.assign(success=group["success"].astype(float)), "success")
-        widths = np.outer(np.diff(_edges(ys)), np.diff(_edges(xs)))  # (n_dy, n_dx) [m^2]
+        xs, ys, rate = _map(group.assign(success=group["success"].astype(float)), "success", axes)
+        widths = np.outer(np.diff(_edges(ys)), np.diff(_edges(xs)))  # (n_y, n_x) cell areas
         areas[name] = float(np.nansum(rate * widths))
     return areas
 
@@ -257,60 +324,73 @@ def _outcome_codes(cells: pd.DataFrame) -> tuple[list[str], list[str], pd.Series
     return kinds, [OUTCOME_COLORS.get(k, "#bcbd22") for k in kinds], code
 
 
-def _mode_map(cells: pd.DataFrame, column: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(dx values, dy values, (n_dy, n_dx) most frequent value of column) over the cells of one panel."""
-    table = cells.groupby(list(MAP))[column].agg(lambda v: v.mode().iloc[0]).unstack(MAP[0])
+def _mode_map(cells: pd.DataFrame, column: str, axes: tuple[str, str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x values, y values, (n_y, n_x) most frequent value of column) over the cells of one panel."""
+    table = cells.groupby(list(axes))[column].agg(lambda v: v.mode().iloc[0]).unstack(axes[0])
     return table.columns.to_numpy(float), table.index.to_numpy(float), table.to_numpy(float)
 
 
 class MapSpec(NamedTuple):
-    """One dx x dy map of the report, drawn as a PNG and as an interactive map."""
+    """One map of the report over `axes` (map_axes), drawn as a PNG and as an interactive map."""
 
     table: pd.DataFrame  # the cells, `column` made what a pixel shows (a success as 0/1, an outcome as an index)
-    gridded: Callable  # (one panel's cells, column) -> (dx values, dy values, (n_dy, n_dx) pixels): _map or _mode_map
+    axes: tuple[str, str]
+    gridded: Callable  # (one panel's cells, column, axes) -> (x values, y values, (n_y, n_x) pixels): _map or _mode_map
     column: str
     title: str
     colours: interactive.Colours
 
+    def panels(self) -> list[tuple[str, pd.DataFrame, tuple[np.ndarray, np.ndarray, np.ndarray], list[Limit]]]:
+        """(name, cells, (x values, y values, (n_y, n_x) pixels), limit shapes) of each panel."""
+        panels = []
+        for name, group in _panels(self.table):
+            xs, ys, values = self.gridded(group, self.column, self.axes)
+            box = (*_edges(xs)[[0, -1]], *_edges(ys)[[0, -1]])
+            panels.append((name, group, (xs, ys, values), limit_shapes(self.axes, capture_bound(), box)))
+        return panels
 
-def _map_specs(cells: pd.DataFrame, mean_over: str) -> dict[str, MapSpec]:
-    """PNG name -> its map: the basin, the settle time of the successful cells and (cells with an
-    outcome column) each pixel's most frequent outcome."""
+    def caption(self, separator: str) -> str:
+        """The map's title and, where it draws limits, their key after separator."""
+        return separator.join(filter(None, (self.title, _limits_note(self.axes))))
+
+
+def _map_specs(cells: pd.DataFrame, axes: tuple[str, str], mean_over: str) -> dict[str, MapSpec]:
+    """PNG name -> its map over axes: the basin, the settle time of the successful cells and (cells
+    with an outcome column) each pixel's most frequent outcome."""
     won = cells["success"].astype(bool)
     settle = cells["settle_time"].where(won)
-    specs = {"basin.png": MapSpec(cells.assign(success=won.astype(float)), _map, "success", f"basin of attraction{mean_over}",
-                                  interactive.Colours("success rate", 0.0, 1.0)),
-             "settle_time.png": MapSpec(cells.assign(settle_time=settle), _map, "settle_time",
+    specs = {"basin.png": MapSpec(cells.assign(success=won.astype(float)), axes, _map, "success",
+                                  f"basin of attraction{mean_over}", interactive.Colours("success rate", 0.0, 1.0)),
+             "settle_time.png": MapSpec(cells.assign(settle_time=settle), axes, _map, "settle_time",
                                         f"settle time of successful cells{mean_over}",
                                         interactive.Colours("settle time [s]", 0.0, settle.max() if won.any() else None))}
     if OUTCOME in cells:
         kinds, colors, code = _outcome_codes(cells)
-        specs["outcome.png"] = MapSpec(cells.assign(**{OUTCOME: code}), _mode_map, OUTCOME,
-                                       "outcome of each cell (most frequent where several share a displacement)",
+        specs["outcome.png"] = MapSpec(cells.assign(**{OUTCOME: code}), axes, _mode_map, OUTCOME,
+                                       "outcome of each cell (most frequent where several share a map cell)",
                                        interactive.Colours("outcome", kinds=tuple(kinds), colours=tuple(colors)))
     return specs
 
 
 def _map_figure(spec: MapSpec, units: dict) -> Figure:
-    panels, kinds = _panels(spec.table), spec.colours.kinds
+    panels, kinds = spec.panels(), spec.colours.kinds
     figure = Figure(figsize=(4.2 * len(panels) + (1.8 if kinds else 1), 4), layout="constrained")
-    axes = figure.subplots(1, len(panels), squeeze=False)[0]
+    subplots = figure.subplots(1, len(panels), squeeze=False)[0]
     if kinds:
         scale = dict(cmap=matplotlib.colors.ListedColormap(spec.colours.colours), vmin=-0.5, vmax=len(kinds) - 0.5)
     else:
         scale = dict(cmap="viridis", vmin=spec.colours.low, vmax=spec.colours.high)
-    bound = capture_bound()
-    for ax, (name, group) in zip(axes, panels):
-        xs, ys, values = spec.gridded(group, spec.column)
+    for ax, (name, _, (xs, ys, values), limits) in zip(subplots, panels):
         mesh = ax.pcolormesh(_edges(xs), _edges(ys), values, **scale)
-        _draw_limits(ax, bound)
-        ax.set(title=name, xlabel=_label(MAP[0], units), ylabel=_label(MAP[1], units), aspect="equal")
+        _draw_limits(ax, limits)
+        ax.set(title=name, xlabel=_label(spec.axes[0], units), ylabel=_label(spec.axes[1], units),
+               aspect="equal" if spec.axes == MAP else "auto")  # equal scales where both axes are lengths
     if kinds:
         handles = [Rectangle((0, 0), 1, 1, color=c) for c in spec.colours.colours]
         figure.legend(handles, kinds, loc="outside right upper", title=spec.colours.label)
     else:
-        figure.colorbar(mesh, ax=list(axes), label=spec.colours.label)
-    figure.suptitle(f"{spec.title}\n{LIMITS}", fontsize="medium")
+        figure.colorbar(mesh, ax=list(subplots), label=spec.colours.label)
+    figure.suptitle(spec.caption("\n"), fontsize="medium")
     return figure
 
 
@@ -322,16 +402,16 @@ def _interactive_maps(cells: pd.DataFrame, resolved: dict, specs: dict[str, MapS
     metrics = resolved.get("metrics", list(CORE_METRICS))
     texts = pd.Series([interactive.cell_text(row, metrics, shown, replay.command(row, resolved))
                        for _, row in cells.iterrows()], index=cells.index)
-    labels, rectangles = (_label(MAP[0], units), _label(MAP[1], units)), limit_rectangles(capture_bound())
     divs = {}
     for png, spec in specs.items():
+        x, y = spec.axes
         panels = []
-        for name, group in _panels(spec.table):
-            xs, ys, values = spec.gridded(group, spec.column)
-            grid = texts[group.index].groupby([group[MAP[1]], group[MAP[0]]]).agg(interactive.pixel_text).unstack()
-            panels.append(interactive.Panel(name, xs, ys, values,
-                                            grid.reindex(index=ys, columns=xs).fillna("no cell").to_numpy(object)))
-        figure = interactive.figure(panels, f"{spec.title}; {LIMITS}", spec.colours, rectangles, labels)
+        for name, group, (xs, ys, values), limits in spec.panels():
+            grid = texts[group.index].groupby([group[y], group[x]]).agg(interactive.pixel_text).unstack()
+            pixels = grid.reindex(index=ys, columns=xs).fillna("no cell").to_numpy(object)  # (n_y, n_x)
+            panels.append(interactive.Panel(name, xs, ys, values, pixels, limits))
+        axes = tuple(interactive.Axis(a, units.get(a, ""), _label(a, units)) for a in spec.axes)
+        figure = interactive.figure(panels, spec.caption("; "), spec.colours, axes, equal_scales=spec.axes == MAP)
         divs[png] = interactive.div(figure, f"map-{png.removesuffix('.png')}", with_plotlyjs=not divs)
     return divs
 
@@ -356,8 +436,9 @@ def _curve_figures(cells: pd.DataFrame, names: list[str], units: dict) -> dict[s
     return figures
 
 
-def summary(cells: pd.DataFrame, has_map: bool) -> pd.DataFrame:
-    """One row per panel (and case, if any): cells, success and fall rates, median settle time, worst margin."""
+def summary(cells: pd.DataFrame, axes: tuple[str, str] | None, units: dict[str, str]) -> pd.DataFrame:
+    """One row per panel (and case, if any): cells, success and fall rates, median settle time, worst
+    margin, and on a map (axes) without cases its basin area."""
     keys = [k for k in (CASE, PANEL) if k in cells]
     grouped = cells.groupby(keys, sort=False) if keys else cells.groupby(lambda _: "all cells")
     table = grouped.agg(
@@ -369,8 +450,9 @@ def summary(cells: pd.DataFrame, has_map: bool) -> pd.DataFrame:
             "min FRI margin": ("min_fri_margin", "min"),
         }
     )
-    if has_map and CASE not in cells:
-        table["basin area [m^2]"] = pd.Series(basin_areas(cells))
+    if axes is not None and CASE not in cells:
+        unit = "m^2" if axes == MAP else " ".join(units.get(a) or "1" for a in axes)
+        table[f"basin area [{unit}]"] = pd.Series(basin_areas(cells, axes))
     if OUTCOME in cells:
         table["outcomes"] = grouped[OUTCOME].agg(
             lambda v: ", ".join(f"{k} {n}" for k, n in v.str.split(":").str[0].value_counts().items()))
@@ -382,29 +464,29 @@ def build_report(folder: pathlib.Path) -> pathlib.Path:
     folder = pathlib.Path(folder)
     cells, resolved = read(folder)
     names, units = varied(cells, resolved), _units(resolved)
-    has_map = all(m in names for m in MAP)
     sampled = _sampled(cells, resolved) if SAMPLE in cells else {}
+    axes = map_axes(cells, [n for n in names if n not in sampled])
     figures = _curve_figures(cells, [n for n in names if n not in sampled], units)
     notes, best, maps = [], None, {}
     if sampled:
         table = sample_table(cells, list(sampled))
         figures["samples.png"] = _samples_figure(table, sampled, units)
         best = table.head(BEST)
-    if has_map:
-        others = [n for n in names if n not in (*MAP, PANEL)]
+    if axes is not None:
+        others = [n for n in names if n not in (*axes, PANEL)]
         mean_over = f" (mean over {', '.join(others)})" if others else ""
-        specs = _map_specs(cells, mean_over)
+        specs = _map_specs(cells, axes, mean_over)
         figures |= {png: _map_figure(spec, units) for png, spec in specs.items()}
         maps = _interactive_maps(cells, resolved, specs, others, units)
-        bound = capture_bound()
-        notes += [_reach_note(name, reach, bound) for name, reach in reach_past_edges(cells).items()]
-        areas = basin_areas(cells)
+        if axes == MAP:
+            notes += [_reach_note(name, reach, capture_bound()) for name, reach in reach_past_edges(cells).items()]
+        areas = basin_areas(cells, axes)
         if all(name in areas for name in RATIO) and areas[RATIO[1]] > 0:
             notes.append(f"basin area ratio {RATIO[0]}/{RATIO[1]}: {areas[RATIO[0]] / areas[RATIO[1]]:.2f}")
     for name, figure in figures.items():
         figure.savefig(folder / name, dpi=110)
     title = resolved.get("config", {}).get("name", folder.name)
-    page = _html(title, summary(cells, has_map), notes, list(figures), resolved, best, maps)
+    page = _html(title, summary(cells, axes, units), notes, list(figures), resolved, best, maps)
     (folder / REPORT).write_text(page)
     return folder / REPORT
 

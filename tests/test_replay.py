@@ -13,13 +13,14 @@ from slidebal.sim import cell
 
 # followers every way: com_kp a grid axis (com_kp_y follows it, also where com_kp is at its
 # default 25.68), body_kp set with body_kp_roll at its own default (which must be named, else it
-# would follow), a choice (lean) and settings the defaults lack
+# would follow), a choice (lean), a moving and pushed start and settings the defaults lack
 SWEEP = {
     "plant": "biped",
     "backend": "cpu",
     "settings": {"duration": 0.4, "dtype": "float32", "slip_tolerance": 0.02},
     "grid": {"dx": [0.0, 0.05], "dy": [0.02], "controller": ["sliding", "static"], "com_kp": [20.0, 25.68],
-             "body_kp": 40.0, "body_kp_roll": 35.3, "lean": "rigid", "mass_error": 1.2},
+             "body_kp": 40.0, "body_kp_roll": 35.3, "lean": "rigid", "mass_error": 1.2,
+             "vx": 0.3, "push_force": 200.0, "push_angle": 90.0},
 }
 
 
@@ -49,7 +50,8 @@ def test_only_what_differs_from_the_defaults_is_set(sweep):
     cells, resolved = sweep
     row = cells[(cells.dx == 0.05) & (cells.com_kp == 25.68) & (cells.controller == "static")].iloc[0]
     assert replay.command(row, resolved) == (
-        "slidebal run --dx 0.05 --dy 0.02 --controller static --backend cpu --duration 0.4 --set mass_error=1.2 "
+        "slidebal run --dx 0.05 --dy 0.02 --controller static --backend cpu --duration 0.4 --set vx=0.3 "
+        "--set push_force=200.0 --set push_angle=90.0 --set mass_error=1.2 "
         "--set com_kp_y=25.68 --set body_kp=40.0 --set body_kp_pitch=40.0 --set body_kp_yaw=40.0 "
         "--set body_kp_roll=35.3 --set settings.slip_tolerance=0.02 --set settings.dtype=float32")
 
