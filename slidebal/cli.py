@@ -1,6 +1,7 @@
 """The `slidebal` command line. Exit codes: 0 ok, 1 the run failed, 2 bad input.
 
     slidebal sweep CONFIG [--out DIR] [--backend B] [--set K=V ...] [--dry-run] [--ray ADDRESS]
+    slidebal tune CONFIG [--out DIR] [--backend B] [--set K=V ...] [--dry-run] [--restart]
     slidebal report DIR
     slidebal bench {qp,rollout,sweep} ...
     slidebal run (--case NAME | --dx X --dy Y) [--controller C ...] ...
@@ -53,6 +54,18 @@ def _sweep(args: argparse.Namespace) -> int:
         return 0
     cells = execute(planned, ray_address=args.ray, command=args.command_line)
     print(f"{len(cells)} cells in {planned.store.folder} (report: {planned.store.folder / 'report.html'})")
+    return 0
+
+
+def _tune(args: argparse.Namespace) -> int:
+    from slidebal.tune import describe, plan, tune
+
+    planned = plan(args.config, _overrides(args), restart=args.restart)
+    if args.dry_run:
+        print(describe(planned))
+        return 0
+    report = tune(planned, command=args.command_line)
+    print(f"tuned in {planned.folder} (best setting: {planned.folder / 'best.toml'}, report: {report})")
     return 0
 
 
@@ -137,6 +150,16 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument("--ray", metavar="ADDRESS", help="run batches on a Ray cluster ('auto', 'ray://host:10001', or 'local')")
     sweep.set_defaults(handler=_sweep)
 
+    tune = commands.add_parser("tune", help="tune a controller's parameters for its basin (Optuna)",
+                               description="Tune (or resume tuning) a controller's parameters: docs/tune.md.")
+    tune.add_argument("config", help="a tune config, e.g. sweeps/tune_sliding_cmaes.toml")
+    tune.add_argument("--out", help="output folder (default: the config's out, else results/<name>)")
+    tune.add_argument("--backend", choices=BACKENDS, help="simulator backend (default: the config's)")
+    add_set(tune, help="override a config key (dotted; VALUE is a TOML literal), e.g. --set generations=10")
+    tune.add_argument("--dry-run", action="store_true", help="print what is tuned, the cells per generation and a time estimate; write nothing")
+    tune.add_argument("--restart", action="store_true", help="delete the folder's study and outputs first and start over")
+    tune.set_defaults(handler=_tune)
+
     report = commands.add_parser("report", help="rebuild a sweep folder's report", description="Rebuild the report from a sweep folder's files.")
     report.add_argument("dir", help="a sweep's output folder, e.g. results/quick")
     report.set_defaults(handler=_report)
@@ -202,12 +225,12 @@ def main(argv: list[str] | None = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so that the exit's flush fails silently
         return 0
     except KeyboardInterrupt:
-        resume = "; run the same command (without --restart) again to resume" if args.command == "sweep" else ""
+        resume = "; run the same command (without --restart) again to resume" if args.command in ("sweep", "tune") else ""
         print(f"slidebal {args.command}: interrupted{resume}", file=sys.stderr)
         return 1
     except Exception:
         traceback.print_exc()
-        resume = "; stored batches are kept, rerun to resume" if args.command == "sweep" else ""
+        resume = {"sweep": "; stored batches are kept, rerun to resume", "tune": "; told trials are kept, rerun to resume"}.get(args.command, "")
         print(f"slidebal {args.command}: the run failed (above){resume}", file=sys.stderr)
         return 1
 

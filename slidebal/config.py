@@ -217,22 +217,11 @@ class Limits(BaseModel):
     hours: float = Field(default=24.0, gt=0)  # [h] estimated time to run, where this machine has measured a rate
 
 
-class SweepConfig(BaseModel):
-    """A whole sweep: what varies (grid, case) and what is fixed (everything else)."""
+class Sourced(BaseModel):
+    """A config that knows where its values came from (the file, and the keys overrides set), for
+    error messages: `load` fills that in."""
 
     model_config = _STRICT
-    name: FolderName = "sweep"
-    plant: Literal[PLANTS] = "biped"
-    backend: Literal[BACKENDS] = "auto"
-    batch_size: int = Field(default=256, ge=1)
-    out: str | None = Field(default=None, min_length=1)
-    settings: SettingsTable = Field(default_factory=SettingsTable)
-    grid: dict[str, Axis] = Field(default_factory=dict)
-    case: list[Case] = Field(default_factory=list)
-    sample: Sample | None = None
-    limits: Limits = Field(default_factory=Limits)
-
-    # Where each value came from, for error messages: the file, and the keys set by overrides.
     _source: str = pydantic.PrivateAttr("<config>")
     _overridden: tuple[str, ...] = pydantic.PrivateAttr(())
 
@@ -243,6 +232,24 @@ class SweepConfig(BaseModel):
     @property
     def overridden(self) -> tuple[str, ...]:
         return self._overridden
+
+    def fail(self, key: str, problem: str) -> InputError:
+        return _fail(self._source, self._overridden, key, problem)
+
+
+class SweepConfig(Sourced):
+    """A whole sweep: what varies (grid, case) and what is fixed (everything else)."""
+
+    name: FolderName = "sweep"
+    plant: Literal[PLANTS] = "biped"
+    backend: Literal[BACKENDS] = "auto"
+    batch_size: int = Field(default=256, ge=1)
+    out: str | None = Field(default=None, min_length=1)
+    settings: SettingsTable = Field(default_factory=SettingsTable)
+    grid: dict[str, Axis] = Field(default_factory=dict)
+    case: list[Case] = Field(default_factory=list)
+    sample: Sample | None = None
+    limits: Limits = Field(default_factory=Limits)
 
     @property
     def out_dir(self) -> pathlib.Path:
@@ -262,9 +269,6 @@ class SweepConfig(BaseModel):
     def cell_count(self) -> int:
         """Cells of the sweep: cases x sampled settings x the grid's product, counted without building them."""
         return max(1, len(self.case)) * (self.sample.count if self.sample else 1) * math.prod(self.sizes().values())
-
-    def fail(self, key: str, problem: str) -> InputError:
-        return _fail(self._source, self._overridden, key, problem)
 
 
 def _fail(source: str, overridden: tuple[str, ...], key: str, problem: str) -> InputError:
@@ -303,8 +307,10 @@ def _set_dotted(table: dict, key: str, value: Any) -> None:
     table[last] = value
 
 
-def load(config: str | pathlib.Path | Mapping, overrides: Mapping[str, Any] = {}) -> SweepConfig:
-    """Read and structurally validate a config (a TOML path or a mapping) with dotted-key overrides."""
+def load(config: str | pathlib.Path | Mapping, overrides: Mapping[str, Any] = {},
+         model: type[Sourced] = SweepConfig) -> Sourced:
+    """Read and structurally validate a config (a TOML path or a mapping) with dotted-key overrides:
+    a sweep's, or another `model` (slidebal.tune_config.TuneConfig)."""
     if isinstance(config, Mapping):
         source, raw = "<config>", _deep_copy(config)
     else:
@@ -325,11 +331,11 @@ def load(config: str | pathlib.Path | Mapping, overrides: Mapping[str, Any] = {}
     for key, value in overrides.items():
         _set_dotted(raw, key, value)
     try:
-        config = SweepConfig(**raw)
+        config = model(**raw)
     except pydantic.ValidationError as e:
         first = e.errors()[0]
         key = _dotted([p for p in first["loc"] if p not in _AXIS_TAGS])
-        raise _fail(source, tuple(overrides), key, _explain(first, key)) from None
+        raise _fail(source, tuple(overrides), key, _explain(first, key, model)) from None
     config._source, config._overridden = source, tuple(overrides)
     return config
 
@@ -352,11 +358,11 @@ _TYPE_NAMES = {
 }
 
 
-def _explain(error: Mapping, key: str) -> str:
+def _explain(error: Mapping, key: str, model: type[BaseModel]) -> str:
     """A pydantic error as 'problem (got X); fix'."""
     kind, ctx, got = error["type"], error.get("ctx", {}), error.get("input")
     if kind == "extra_forbidden":
-        return f"unknown key; remove it or use one of: {', '.join(_known_keys(key))}"
+        return f"unknown key; remove it or use one of: {', '.join(_known_keys(key, model))}"
     if kind == "missing":
         return "required; add it"
     if kind == "model_type" and re.fullmatch(r"sample\.[^.]+", key):
@@ -381,10 +387,14 @@ def _explain(error: Mapping, key: str) -> str:
     return f"{error['msg']} (got {got!r})"
 
 
-def _known_keys(key: str) -> list[str]:
+def _known_keys(key: str, model: type[BaseModel]) -> list[str]:
+    """The keys the table holding `key` accepts: `model`'s own, one of its tables' (fields that are
+    models, e.g. settings), a span's (in sample. or span.), else a range's (a grid axis)."""
     parent = key.rsplit(".", 1)[0] if "." in key else ""
-    model = {"": SweepConfig, "settings": SettingsTable, "limits": Limits}.get(parent, Span if parent.startswith("sample.") else Range)
-    return list(model.model_fields)
+    tables = {name: f.annotation for name, f in model.model_fields.items()
+              if isinstance(f.annotation, type) and issubclass(f.annotation, BaseModel)}
+    table = {"": model, **tables}.get(parent, Span if parent.startswith(("sample.", "span.")) else Range)
+    return list(table.model_fields)
 
 
 def check(config: SweepConfig, parameters: tuple[Parameter, ...], plant: str) -> None:

@@ -291,7 +291,7 @@ def _git_commit() -> str:
     return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
 
 
-def _readable(seconds: float) -> str:
+def readable(seconds: float) -> str:
     if seconds < 90:
         return f"{seconds:.1f} s"
     return f"{seconds / 60:.1f} min" if seconds < 5400 else f"{seconds / 3600:.1f} h"
@@ -309,7 +309,7 @@ def describe(plan: Plan) -> str:
         crossed += f"{cfg.sample.count} sampled settings of {', '.join(cfg.sample.spans())} (seed {cfg.sample.seed}) x "
     seconds = plan.estimate_s
     estimate = (
-        f"~{_readable(seconds)} on this machine (from its earlier runs)"
+        f"~{readable(seconds)} on this machine (from its earlier runs)"
         if seconds is not None
         else f"unknown: no {cfg.plant}/{plan.backend} run measured on this machine yet (slidebal bench sweep measures one)"
     )

@@ -46,6 +46,11 @@ PARAMETERS = (
     Parameter("static_com_kd_ratio", 0.3, "s", "static controller: COM damping / stiffness", 0.0, 10.0),
     Parameter("mass_error", 1.0, "-", "true mass / the controller's nominal mass", 0.2, 5.0),
 )
+# Each controller's tunable parameters and default search spans: name -> (low, high, log).
+TUNABLE = {
+    "sliding": {"sliding": (0.0, 1.0, False)},
+    "static": {"static_com_kp": (50.0, 1e4, True), "static_com_kd_ratio": (0.01, 3.0, True)},  # [N/m], [s]
+}
 METRICS = CORE_METRICS + ("max_com_error", "final_com_error")
 
 
@@ -118,6 +123,7 @@ class FakeSimulator:
 
     name = "fake"
     parameters = PARAMETERS
+    tunable = TUNABLE
     metrics = METRICS
     max_batch = None
 

@@ -103,6 +103,8 @@ class Simulator(Protocol):
 
     name: str
     parameters: tuple[Parameter, ...]
+    # controller name -> its tunable parameters, each -> (low, high, log) the span `slidebal tune` searches by default
+    tunable: Mapping[str, Mapping[str, tuple[float, float, bool]]]
     metrics: tuple[str, ...]  # keys of `run`'s result, each an array of shape (B,)
     # Most cells worth one `run` call (None: no limit). A finished call is stored and a cut-short one
     # runs again whole, so a simulator that gains nothing from larger calls keeps them small.

@@ -85,6 +85,21 @@ class Contents:
     damaged: dict[pathlib.Path, str]  # part -> what is wrong with it (unreadable, or its cells stored before)
 
 
+@contextlib.contextmanager
+def locked(folder: pathlib.Path, writer: str) -> Iterator[None]:
+    """Create `folder` and hold its lock (.lock) while a run (a `writer`: sweep, tune) writes there;
+    InputError if another holds it. Leftovers of a killed run's atomic writes go."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".lock", "w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InputError(f"{folder}: another {writer} is writing here; wait for it or choose another --out folder") from None
+        for leftover in folder.glob(_TEMPORARY + "*"):
+            leftover.unlink()
+        yield
+
+
 class ResultStore:
     def __init__(self, folder: pathlib.Path):
         self.folder = pathlib.Path(folder)
@@ -132,14 +147,8 @@ class ResultStore:
     def writing(self) -> Iterator[ResultStore]:
         """Create the folder and hold its lock while a run writes; leftovers of a killed run go."""
         self.parts.mkdir(parents=True, exist_ok=True)
-        with open(self.folder / ".lock", "w") as lock:
-            try:
-                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                raise InputError(
-                    f"{self.folder}: another sweep is writing here; wait for it or choose another --out folder"
-                ) from None
-            for leftover in [*self.parts.glob(_TEMPORARY + "*"), *self.folder.glob(_TEMPORARY + "*")]:
+        with locked(self.folder, "sweep"):
+            for leftover in self.parts.glob(_TEMPORARY + "*"):
                 leftover.unlink()
             yield self
 

@@ -64,6 +64,23 @@ PARAMETERS = (
     Parameter("leg_clearance", 0.04068, "m", "the sliding controller's QP keeps every swing-leg capsule this far from every stance-leg capsule over its look-ahead (beyond the paper); negative: no such rows", -1.0, 0.3),
 )
 CHOICES = {p.name for p in PARAMETERS if p.choices}  # integer-coded parameters (index into the choices)
+# Each controller's tunable parameters, with the span `slidebal tune` searches where a config does
+# not narrow it: name -> (low, high, log), log meaning uniform in log(value) (the spans of the
+# Latin-hypercube searches sweeps/tune_sliding.toml and sweeps/tune_static.toml).
+TUNABLE = {
+    "sliding": {
+        "com_kp": (5.0, 80.0, True), "com_kd": (4.0, 30.0, True),  # [1/s^2], [1/s]
+        "com_kp_y": (5.0, 120.0, True), "com_kd_y": (4.0, 30.0, True),  # [1/s^2], [1/s]
+        "body_kp_roll": (5.0, 120.0, True), "body_kp_pitch": (5.0, 150.0, True), "swing_kp": (10.0, 200.0, True),  # [1/s^2]
+        "slack_weight_com": (1e2, 1e6, True), "slack_weight_height": (10.0, 1e4, True),
+        "slack_weight_roll": (1.0, 1e4, True), "slack_weight_pitch": (1.0, 1e4, True),
+        "slack_weight_swing": (0.1, 100.0, True), "torque_weight": (1e-6, 1e-3, True),
+        "support_load": (0.6, 0.95, False), "polygon_margin": (0.005, 0.03, False),  # [/ body weight], [m]
+        "swing_clearance": (0.005, 0.05, False), "leg_clearance": (0.005, 0.05, False),  # [m]
+        "foot_friction": (0.3, 1.0, False),
+    },
+    "static": {"static_com_kp": (50.0, 1e4, True), "static_com_kd_ratio": (0.01, 3.0, True)},  # [N/m], [s]
+}
 
 # Stiffness of the body height and the swing foot's orientation [1/s^2] (critically damped).
 HEIGHT_KP = 100.0

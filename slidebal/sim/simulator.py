@@ -16,6 +16,7 @@ class BipedSimulator:
 
     name = "biped"
     parameters = cell.PARAMETERS
+    tunable = cell.TUNABLE
     metrics = episode.METRICS
 
     def __init__(self, backend: str):
