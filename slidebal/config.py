@@ -276,7 +276,7 @@ def _fail(source: str, overridden: tuple[str, ...], key: str, problem: str) -> I
     for k in overridden:
         if key == k:
             return InputError(f"--set {key}: {problem}")
-        if key.startswith(k + ".") or k.startswith(key + "."):
+        if key.startswith((k + ".", k + "[")) or k.startswith(key + "."):
             source = f"--set {k}"
     return InputError(f"{source}: {key}: {problem}")
 
@@ -380,6 +380,9 @@ def _explain(error: Mapping, key: str, model: type[BaseModel]) -> str:
         return f"must be {op} {bound} (got {got!r}); write a {noun} {op} {bound}"
     if kind == "literal_error":
         return f"must be one of {ctx['expected']} (got {got!r}); write one of them"
+    if kind in ("too_short", "too_long") and ctx.get("min_length", 1) > 1 or kind == "too_long":
+        count = ctx.get("min_length") if kind == "too_short" else ctx.get("max_length")
+        return f"must hold {'at least' if kind == 'too_short' else 'at most'} {count} values (got {got!r}); write {count}"
     if kind in ("too_short", "string_too_short"):
         return "must not be empty; list at least one value" if kind == "too_short" else "must not be empty; write one"
     if kind == "value_error":

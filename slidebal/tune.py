@@ -62,7 +62,7 @@ class Tuning:
     config: TuneConfig
     simulator: Simulator
     backend: str  # resolved: jax | cpu
-    batch_size: int  # cells per simulator call, a multiple of the local device count
+    batch_size: int  # cells per simulator call: batch_size, at most a generation's cells, a multiple of the local device count
     spans: dict[str, Span]  # the tuned parameters -> their spans
     restart: bool = False  # delete the folder's study and outputs first
 
@@ -91,9 +91,10 @@ def plan(config: str | pathlib.Path | Mapping, overrides: Mapping[str, Any] = {}
         raise cfg.fail("held_out", "must be a dx x dy grid (the best setting's basin is mapped over it); "
                                    "give dx and dy instead of points")
     store.check_writable(cfg.out_dir)
-    batch_size = grid.round_up(min(cfg.batch_size, simulator.max_batch or cfg.batch_size), devices.device_count())
-    tuning = Tuning(cfg, simulator, plants.resolve_backend(cfg.backend), batch_size,
-                    cfg.searched(simulator.tunable[cfg.controller]), restart)
+    tuning = Tuning(cfg, simulator, plants.resolve_backend(cfg.backend), 0, cfg.searched(simulator.tunable[cfg.controller]),
+                    restart)
+    largest = min(cfg.batch_size, simulator.max_batch or cfg.batch_size, sum(tuning.cell_counts()))
+    tuning = dataclasses.replace(tuning, batch_size=grid.round_up(largest, devices.device_count()))
     if not restart and (tuning.folder / STUDY).exists():
         _check_origin(tuning, _study(tuning))
     return tuning

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import itertools
 import pathlib
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import pydantic
 from pydantic import BaseModel, Field
@@ -48,7 +48,7 @@ class Points(BaseModel):
     model_config = _STRICT
     dx: Axis | None = None
     dy: Axis | None = None
-    points: list[tuple[float, float]] | None = Field(default=None, min_length=1)
+    points: list[Annotated[list[float], Field(min_length=2, max_length=2)]] | None = Field(default=None, min_length=1)  # [[dx, dy], ...]
 
     @pydantic.model_validator(mode="after")
     def _one_form(self) -> Points:
