@@ -90,7 +90,43 @@ BAD_INPUTS = {
     "a config not in UTF-8": (
         "sweep latin.toml", ["latin.toml: not UTF-8 text (byte 0xe9 at offset 11); save it as UTF-8"],
         lambda f: (f / "latin.toml").write_bytes("name = 'caf\u00e9'\n".encode("latin-1"))),
+    "tune: a parameter its controller does not tune": (
+        "tune tune.toml --set tune=[\"com_kp\"]",
+        ["--set tune: tune[0]: 'com_kp' is not a tunable parameter of the static controller (fake); use some of: "
+         "static_com_kp, static_com_kd_ratio"], lambda f: (f / "tune.toml").write_text(TUNE)),
+    "tune: a span outside the parameter's bounds": (
+        "tune tune.toml --set span.static_com_kp={low=0.5,high=10.0}",
+        ["--set span.static_com_kp: span.static_com_kp.low: static_com_kp = 0.5 is outside [1, 100000] [N/m]; use a value within"],
+        lambda f: (f / "tune.toml").write_text(TUNE)),
+    "tune: held-out points, not a grid": (
+        "tune tune.toml --set held_out={points=[[0.1,0.0]]}",
+        ["--set held_out: must be a dx x dy grid (the best setting's basin is mapped over it); give dx and dy instead of points"],
+        lambda f: (f / "tune.toml").write_text(TUNE)),
+    "tune: every held-out point a training point": (
+        "tune tune.toml --set held_out={dx=[0.0],dy=[0.0]}",
+        ["--set held_out: every held-out point is a training point; give points the training leaves out"],
+        lambda f: (f / "tune.toml").write_text(TUNE)),
+    "tune: a model error out of bounds": (
+        "tune tune.toml --set model_error=[0.1]",
+        ["--set model_error: model_error[0]: mass_error = 0.1 is outside [0.2, 5] [-]; use a value within"],
+        lambda f: (f / "tune.toml").write_text(TUNE)),
+    "tune: [fixed] sets a displacement": (
+        "tune tune.toml --set fixed.dx=0.1",
+        ["--set fixed.dx: dx is set by controller, train, held_out or model_error; remove it from [fixed]"],
+        lambda f: (f / "tune.toml").write_text(TUNE)),
 }
+
+# A fake-plant tune config (slidebal tune) for the rows that need one.
+TUNE = """
+plant = "fake"
+backend = "cpu"
+controller = "static"
+[train]
+points = [[0.0, 0.0], [0.25, 0.0]]
+[held_out]
+dx = [0.1, 0.2]
+dy = [0.0]
+"""
 
 
 def _sweep_folder(folder: pathlib.Path, resolved: str):
