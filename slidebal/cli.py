@@ -2,6 +2,7 @@
 
     slidebal sweep CONFIG [--out DIR] [--backend B] [--set K=V ...] [--dry-run] [--ray ADDRESS]
     slidebal tune CONFIG [--out DIR] [--backend B] [--set K=V ...] [--dry-run] [--restart]
+    slidebal compare DIR DIR ... [--out OUT]
     slidebal report DIR
     slidebal bench {qp,rollout,sweep} ...
     slidebal run (--case NAME | --dx X --dy Y) [--controller C ...] ...
@@ -159,6 +160,12 @@ def _parser() -> argparse.ArgumentParser:
     tune.add_argument("--dry-run", action="store_true", help="print what is tuned, the cells per generation and a time estimate; write nothing")
     tune.add_argument("--restart", action="store_true", help="delete the folder's study and outputs first and start over")
     tune.set_defaults(handler=_tune)
+
+    compare = commands.add_parser("compare", help="compare the held-out basins of tuned settings",
+                                  description="Compare held-out basins: area, reach past each edge, robustness (slidebal/compare.py).")
+    compare.add_argument("dirs", nargs="+", metavar="DIR", help="tuning folders (slidebal tune) or sweep folders of one controller")
+    compare.add_argument("--out", default="results/compare", help="output folder (default results/compare)")
+    compare.set_defaults(handler=lambda args: _delegate("slidebal.compare", args))
 
     report = commands.add_parser("report", help="rebuild a sweep folder's report", description="Rebuild the report from a sweep folder's files.")
     report.add_argument("dir", help="a sweep's output folder, e.g. results/quick")
