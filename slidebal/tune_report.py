@@ -26,10 +26,11 @@ FIGURE = "curve.png"
 def _curve_figure(trials: pd.DataFrame, curve: pd.DataFrame) -> Figure:
     figure = Figure(figsize=(6.5, 4), layout="constrained")
     ax = figure.subplots()
-    ax.plot(trials["generation"] + 1, trials["train_score"], ".", color="0.7", label="each trial's training score")
-    ax.plot(curve["generation"] + 1, curve["train_score"], "-o", label="best training score so far")
-    ax.plot(curve["generation"] + 1, curve["held_out"], "-s", label="its held-out success rate")
-    ax.set(xlabel="generation", ylabel="score / success rate", ylim=(-0.03, 1.03), title="optimization curve")
+    ax.plot(trials["generation"], trials["train_score"], ".", color="0.7", label="each trial's training score")
+    ax.plot(curve["generation"], curve["train_score"], "-o", label="best training score so far")
+    ax.plot(curve["generation"], curve["held_out"], "-s", label="its held-out success rate")
+    low = min(-0.03, trials["train_score"].min() - 0.03)  # a score is below 0 where no training cell succeeds
+    ax.set(xlabel="generation (from 0, as in curve.csv)", ylabel="score / success rate", ylim=(low, 1.03), title="optimization curve")
     ax.legend(fontsize=8)
     return figure
 
@@ -53,11 +54,12 @@ def build_report(folder: pathlib.Path) -> pathlib.Path:
         figures += (f'<figure><img src="{BEST_SWEEP}/basin.png" alt="basin"><figcaption>the best setting\'s basin '
                     f'over the held-out grid (<a href="{BEST_SWEEP}/{REPORT}">its sweep report</a>)</figcaption></figure>')
     resolved = json.loads((folder / RESOLVED).read_text()) if (folder / RESOLVED).exists() else {}
+    name = resolved.get("config", {}).get("name", folder.name)
     page = f"""<!doctype html>
-<html><head><meta charset="utf-8"><title>slidebal tune {html.escape(folder.name)}</title>
+<html><head><meta charset="utf-8"><title>slidebal tune {html.escape(name)}</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}} table{{border-collapse:collapse}}
 td,th{{border:1px solid #ccc;padding:2px 8px;text-align:left}} img{{max-width:100%}}</style></head>
-<body><h1>Tuning {html.escape(folder.name)}</h1>
+<body><h1>Tuning {html.escape(name)}</h1>
 <p>{len(trials)} trials in {len(curve)} generations; the best is trial {int(last['best'])}, written as
 <a href="{BEST}">{BEST}</a>. Training score: the training success rate, ties broken towards settling
 sooner (slidebal/tune.py); held-out: success rate on the held-out points.</p>
