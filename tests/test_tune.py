@@ -162,3 +162,23 @@ def test_outputs(straight, straight_folder):
 def test_another_config_in_the_folder_is_refused(straight_folder):
     with pytest.raises(tune.InputError, match="holds a study of another tune config .*seed.*--restart"):
         tune.plan(CONFIG, {"out": str(straight_folder), "seed": 5})
+
+
+def test_a_setting_makes_the_cells_its_best_toml_sweeps(tmp_path):
+    """The tuner's cells of a biped setting are those a sweep of its best.toml builds: the same ids
+    (every parameter, followers included: a tuned com_kp leads an untuned com_kp_y)."""
+    from slidebal import config, grid
+    from slidebal.sim import cell
+
+    biped = {"plant": "biped", "backend": "cpu", "controller": "sliding", "tune": ["com_kp", "swing_kp"],
+             "model_error": [0.9, 1.1], "fixed": {"sliding": 0.0}, "train": {"points": [[0.05, 0.0]]},
+             "held_out": {"dx": [0.0, 0.1], "dy": [0.0]}}
+    tuning = tune.plan(biped, {"out": str(tmp_path)})
+    setting = {"com_kp": 40.0, "swing_kp": 50.0}
+    cells = tune._cells(tuning, [setting], tuning.config.held_out_points())
+    assert (cells["com_kp_y"] == 40.0).all() and (cells["com_kd_y"] == cell.scalars()["com_kd_y"]).all()
+    assert sorted(cells["inertia_error"]) == sorted(cells["mass_error"]) == [0.9, 0.9, 1.1, 1.1]
+    best = pd.Series({"number": 3, "generation": 0, "train_score": 0.5, "train_success": 0.5, **setting})
+    (tmp_path / "best.toml").write_text(tune.best_config(tuning, best, 4))
+    swept = grid.expand(config.load(tmp_path / "best.toml"), tuning.simulator.parameters)
+    assert sorted(swept["cell_id"]) == sorted(cells["cell_id"])
