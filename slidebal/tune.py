@@ -217,8 +217,7 @@ def _generation(study, tuning: Tuning, generation: int) -> None:
     todo = [t for t in trials if t.state != optuna.trial.TrialState.COMPLETE]
     best = _best_before(study, tuning, generation)
     check_best = best is not None and _held_out(study, best.number) is None
-    settings = [setting(t) for t in todo] + ([setting(best)] if check_best else [])
-    if not settings:
+    if not todo and not check_best:
         return
     train = _cells(tuning, [setting(t) for t in todo], tuning.config.train.values())
     held_out = _cells(tuning, [setting(best)], tuning.config.held_out_points()) if check_best else train[:0]
@@ -235,13 +234,14 @@ def _generation(study, tuning: Tuning, generation: int) -> None:
 
 
 def trials_table(study, tuning: Tuning) -> pd.DataFrame:
-    """A row per told trial: number, generation, its parameters, train_score, train_success,
+    """A row per told trial of the config's generations: number, generation, its parameters, train_score, train_success,
     held_out (its held-out success rate where evaluated, else NaN)."""
     import optuna
 
     rows = [{"number": t.number, "generation": t.user_attrs["generation"], **setting(t), "train_score": t.value,
              "train_success": t.user_attrs["train_success"], "held_out": _held_out(study, t.number)}
-            for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))]
+            for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+            if t.user_attrs["generation"] < tuning.config.generations]  # a study run longer before keeps its own
     return pd.DataFrame(rows).astype({"held_out": float})
 
 
@@ -269,11 +269,11 @@ def _toml_value(value) -> str:
     return repr(value)
 
 
-def best_config(tuning: Tuning, best: pd.Series, trials: int) -> str:
+def best_config(tuning: Tuning, best: pd.Series, number: int, trials: int) -> str:
     """best.toml: a sweep config of the best setting over the held-out grid and the model-error
     variants (a [[case]] each), the settings and fixed parameters of the tuning."""
     c = tuning.config
-    head = [f"# The best setting of `slidebal tune {c.source}`: trial {int(best['number'])} of {trials} "
+    head = [f"# The best setting of `slidebal tune {c.source}`: trial {number} of {trials} "
             f"(generation {int(best['generation'])}), training score {best['train_score']:.6g}, training success "
             f"{best['train_success']:.4g}.",
             f"# Its held-out grid (the training points in it are not held out); `slidebal sweep {BEST} --out "
@@ -321,26 +321,30 @@ def tune(tuning: Tuning, progress_lines: bool = True, command: list[str] | None 
             _generation(study, tuning, generation)
             if progress_lines:
                 print(_line(study, tuning, generation), file=sys.stderr, flush=True)
-        trials = trials_table(study, tuning)
-        trials = trials[trials["generation"] < tuning.config.generations]  # a study run longer before keeps its own
-        best = curve(trials).iloc[-1]
-        best = trials[trials["number"] == best["best"]].iloc[0]
-        text = best_config(tuning, best, len(trials))
-        store.atomic_write(folder / BEST, lambda p: p.write_text(text))
-        swept = engine.execute(engine.plan(folder / BEST, {"out": str(folder / BEST_SWEEP)}),
-                               progress_bar=progress_lines, command=command)
-        if _held_out(study, int(best["number"])) is None:
-            held = set(tuning.config.held_out_points())
-            inside = [(x, y) in held for x, y in zip(swept[MAP[0]], swept[MAP[1]])]
-            study.set_user_attr(HELD_OUT.format(int(best["number"])), float(swept["success"][inside].mean()))
-        trials = trials_table(study, tuning)
-        trials = trials[trials["generation"] < tuning.config.generations]
-        store.atomic_write(folder / f"{TRIALS}.parquet", lambda p: trials.to_parquet(p, index=False))
-        store.atomic_write(folder / f"{TRIALS}.csv", lambda p: trials.to_csv(p, index=False))
-        store.atomic_write(folder / CURVE, lambda p: curve(trials).to_csv(p, index=False))
+        _close(study, tuning, progress_lines, command)
         from slidebal.tune_report import build_report
 
         return build_report(folder)
+
+
+def _close(study, tuning: Tuning, progress_bar: bool, command: list[str] | None) -> None:
+    """Write best.toml, sweep it into best/ (the last best's held-out rate, where not yet stored,
+    from there), then the trials table and the curve."""
+    folder = tuning.folder
+    trials = trials_table(study, tuning)
+    number = int(curve(trials).iloc[-1]["best"])
+    text = best_config(tuning, trials.set_index("number").loc[number], number, len(trials))
+    store.atomic_write(folder / BEST, lambda p: p.write_text(text))
+    swept = engine.execute(engine.plan(folder / BEST, {"out": str(folder / BEST_SWEEP)}),
+                           progress_bar=progress_bar, command=command)
+    if _held_out(study, number) is None:
+        held = set(tuning.config.held_out_points())
+        inside = [(x, y) in held for x, y in zip(swept[MAP[0]], swept[MAP[1]])]
+        study.set_user_attr(HELD_OUT.format(number), float(swept["success"][inside].mean()))
+    trials = trials_table(study, tuning)
+    store.atomic_write(folder / f"{TRIALS}.parquet", lambda p: trials.to_parquet(p, index=False))
+    store.atomic_write(folder / f"{TRIALS}.csv", lambda p: trials.to_csv(p, index=False))
+    store.atomic_write(folder / CURVE, lambda p: curve(trials).to_csv(p, index=False))
 
 
 def describe(tuning: Tuning) -> str:

@@ -178,7 +178,7 @@ def test_a_setting_makes_the_cells_its_best_toml_sweeps(tmp_path):
     cells = tune._cells(tuning, [setting], tuning.config.held_out_points())
     assert (cells["com_kp_y"] == 40.0).all() and (cells["com_kd_y"] == cell.scalars()["com_kd_y"]).all()
     assert sorted(cells["inertia_error"]) == sorted(cells["mass_error"]) == [0.9, 0.9, 1.1, 1.1]
-    best = pd.Series({"number": 3, "generation": 0, "train_score": 0.5, "train_success": 0.5, **setting})
-    (tmp_path / "best.toml").write_text(tune.best_config(tuning, best, 4))
+    best = pd.Series({"generation": 0, "train_score": 0.5, "train_success": 0.5, **setting})
+    (tmp_path / "best.toml").write_text(tune.best_config(tuning, best, 3, 4))
     swept = grid.expand(config.load(tmp_path / "best.toml"), tuning.simulator.parameters)
     assert sorted(swept["cell_id"]) == sorted(cells["cell_id"])
