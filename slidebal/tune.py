@@ -10,12 +10,14 @@ successes (quiet standing, `success`) and t the mean over the n cells of settle_
 towards settling sooner, an extra success always counting more than any settle time.
 
 Resume and determinism. The study lives in the output folder (Optuna's JournalStorage file
-study.journal). Generation g is trials g * population .. (g + 1) * population - 1. Each trial is
-sampled by a sampler made for it alone, seeded from (seed, trial number), which reads only the
-study's stored trials: so trial k is the same whether the run went straight through or was killed
-and restarted. A restart asks what its generation still lacks and evaluates every trial asked but
-not told (its parameters are stored; the simulation is deterministic), so it tells what the
-uninterrupted run would have told. The held-out points are evaluated for the best trial among the
+study.journal). Generation g is trials g * population .. (g + 1) * population - 1. The first
+generation is drawn here (uniform in the spans, seeded from (seed, trial number)); each later
+trial is sampled by a sampler made for it alone, seeded from (seed, trial number), which reads
+only the study's stored trials and draws all the trial's parameters at once: so trial k is the
+same whether the run went straight through or was killed and restarted, even inside its ask. A
+restart asks what its generation still lacks and evaluates every trial asked but not told (its
+parameters are stored; the simulation is deterministic), so it tells what the uninterrupted run
+would have told. The held-out points are evaluated for the best trial among the
 generations before (the best of generation g is scored on them in generation g + 1's sweep; the
 last best, in the closing sweep of best.toml into best/).
 
@@ -32,6 +34,7 @@ import json
 import pathlib
 import shutil
 import sys
+import warnings
 from typing import Any, Mapping
 
 import numpy as np
@@ -95,7 +98,8 @@ def plan(config: str | pathlib.Path | Mapping, overrides: Mapping[str, Any] = {}
                     restart)
     largest = min(cfg.batch_size, simulator.max_batch or cfg.batch_size, sum(tuning.cell_counts()))
     tuning = dataclasses.replace(tuning, batch_size=grid.round_up(largest, devices.device_count()))
-    if not restart and (tuning.folder / STUDY).exists():
+    journal = tuning.folder / STUDY
+    if not restart and journal.exists() and journal.stat().st_size:
         _check_origin(tuning, _study(tuning))
     return tuning
 
@@ -113,48 +117,81 @@ def _check_origin(tuning: Tuning, study) -> None:
                          "--restart to delete it and start over (generations may grow: the study goes on)")
 
 
-def _study(tuning: Tuning):
+def _study(tuning: Tuning, create: bool = False):
+    """The folder's study; create: made where there is none (without it only read: Optuna's
+    create_study appends to the journal even where it then finds the study)."""
     import optuna
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage = JournalStorage(JournalFileBackend(str(tuning.folder / STUDY)))
-    return optuna.create_study(study_name=STUDY_NAME, storage=storage, direction="maximize", load_if_exists=True)
+    if create:
+        return optuna.create_study(study_name=STUDY_NAME, storage=storage, direction="maximize", load_if_exists=True)
+    return optuna.load_study(study_name=STUDY_NAME, storage=storage)
+
+
+def _drop_part_line(path: pathlib.Path) -> None:
+    """Cut a part line off the end of the journal: a run killed while appending leaves one (a write
+    never finished, so never acted on), which Optuna skips when reading but the next append would
+    run into."""
+    if path.exists():
+        journal = path.read_bytes()
+        if journal and not journal.endswith(b"\n"):
+            with open(path, "r+b") as f:
+                f.truncate(journal.rfind(b"\n") + 1)
 
 
 def _sampler(config: TuneConfig, number: int):
-    """The sampler of trial `number` alone, seeded from (seed, number): the first generation is
-    random (Optuna's RandomSampler), later ones CMA-ES with the population as its population size
-    (its state restored from the stored trials), or TPE after a random first generation."""
+    """The sampler of trial `number` alone, seeded from (seed, number): CMA-ES with the population as
+    its population size (its state restored from the stored trials), or multivariate TPE. Both
+    sample every parameter of a trial at once (relative sampling), so a trial whose ask was cut
+    short is completed with the values it would have had."""
     import optuna
 
     seed = int(np.random.SeedSequence([config.seed, number]).generate_state(1)[0])
     if config.sampler == "tpe":
-        return optuna.samplers.TPESampler(seed=seed, n_startup_trials=config.population)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)  # multivariate
+            return optuna.samplers.TPESampler(seed=seed, n_startup_trials=config.population, multivariate=True)
     return optuna.samplers.CmaEsSampler(seed=seed, popsize=config.population, n_startup_trials=0,
                                         independent_sampler=optuna.samplers.RandomSampler(seed=seed),
                                         warn_independent_sampling=False)
 
 
+def _first_draw(tuning: Tuning, number: int) -> dict[str, float]:
+    """A first-generation trial's parameters: uniform in each span (in log for log spans), seeded
+    from (seed, number). The first generation is drawn here, not by the sampler: CMA-ES needs told
+    trials to know the search space, and these draws are the same whatever was stored before."""
+    u = np.random.default_rng([tuning.config.seed, number]).random(len(tuning.spans))  # (d,) in [0, 1)
+    return {name: float(np.clip(span.values(u[k]), span.low, span.high)) for k, (name, span) in enumerate(tuning.spans.items())}
+
+
 def _ask(study, tuning: Tuning, generation: int) -> list:
-    """The generation's trials (FrozenTrial, in number order): those stored, then new ones asked."""
+    """The generation's trials (FrozenTrial, in number order), each with all its parameters: those
+    asked whole before, one whose ask a kill cut short completed, then new ones asked."""
     import optuna
 
     population = tuning.config.population
     first = generation * population
-    trials = [t for t in study.get_trials(deepcopy=False) if first <= t.number < first + population]
-    distributions = {name: optuna.distributions.FloatDistribution(span.low, span.high, log=span.log)
-                     for name, span in tuning.spans.items()}
-    while len(trials) < population:
-        number = len(study.get_trials(deepcopy=False))
-        if number != first + len(trials):
-            raise RuntimeError(f"{tuning.folder / STUDY}: trial {number} would be asked for generation {generation}; "
-                               "the study was changed by hand")
+    for number in range(first, first + population):
+        stored = study.get_trials(deepcopy=False)
+        if number < len(stored) and set(stored[number].params) == set(tuning.spans):
+            continue
+        if number > len(stored):
+            raise RuntimeError(f"{tuning.folder / STUDY}: trial {number} would be asked for generation {generation} "
+                               f"of a study of {len(stored)} trials; the study was changed by hand")
         study.sampler = _sampler(tuning.config, number)
-        study.ask(distributions)
-        trials.append(study.get_trials(deepcopy=False)[number])
-    return trials
+        if number == len(stored) and generation == 0:
+            study.enqueue_trial(_first_draw(tuning, number))
+        if number < len(stored) and stored[number].state == optuna.trial.TrialState.RUNNING:
+            trial = optuna.trial.Trial(study, stored[number]._trial_id)  # its ask was cut short
+            for name, span in tuning.spans.items():
+                trial.suggest_float(name, span.low, span.high, log=span.log)
+        else:  # a new trial, or the one enqueued before a kill (WAITING), which ask takes first
+            study.ask({name: optuna.distributions.FloatDistribution(span.low, span.high, log=span.log)
+                       for name, span in tuning.spans.items()})
+    return study.get_trials(deepcopy=False)[first:first + population]
 
 
 def setting(trial) -> dict[str, float]:
@@ -310,7 +347,8 @@ def tune(tuning: Tuning, progress_lines: bool = True, command: list[str] | None 
             for name in MADE:
                 path = folder / name
                 shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
-        study = _study(tuning)
+        _drop_part_line(folder / STUDY)
+        study = _study(tuning, create=True)
         if ORIGIN not in study.user_attrs:
             study.set_user_attr(ORIGIN, _origin(tuning))
         _check_origin(tuning, study)

@@ -126,6 +126,36 @@ def test_killed_while_asking_resumes_to_the_same_trials(straight, tmp_path, monk
     _compare(run(tmp_path), straight)
 
 
+@pytest.mark.parametrize("suggestions", [1, 2 * (2 * CONFIG["population"] + 5) + 1], ids=["generation 1", "generation 3"])
+def test_killed_inside_an_ask_resumes_to_the_same_trials(straight, tmp_path, monkeypatch, suggestions):
+    """Killed after a trial's first of its two parameters was stored (in the first, drawn,
+    generation, and in a CMA-ES one): the restart completes that trial as the straight run asked it."""
+    calls = {"n": 0}
+    suggest = optuna.trial.Trial._suggest
+
+    def dying(self, *args):
+        if calls["n"] == suggestions:
+            raise Killed
+        calls["n"] += 1
+        return suggest(self, *args)
+
+    monkeypatch.setattr(optuna.trial.Trial, "_suggest", dying)
+    with pytest.raises(Killed):
+        run(tmp_path)
+    cut = tune._study(tune.plan(CONFIG, {"out": str(tmp_path)})).trials[-1]
+    assert len(cut.params) == 1 and cut.state == optuna.trial.TrialState.RUNNING
+    monkeypatch.setattr(optuna.trial.Trial, "_suggest", suggest)
+    _compare(run(tmp_path), straight)
+
+
+def test_a_part_line_at_the_journal_end_is_dropped(straight, tmp_path):
+    """A kill while the journal was appended to leaves a part line; the restart goes on."""
+    run(tmp_path, generations=2)
+    with open(tmp_path / tune.STUDY, "ab") as f:
+        f.write(b'{"op_code": 4, "worker_id": "x", "trial_id"')
+    _compare(run(tmp_path), straight)
+
+
 def test_stopped_and_continued_with_more_generations(straight, tmp_path):
     first = run(tmp_path, generations=3)
     assert first["generation"].max() == 2
