@@ -8,6 +8,8 @@ from slidebal import config, fake, plants
 from slidebal.errors import InputError
 
 SWEEPS = pathlib.Path(__file__).resolve().parent.parent / "sweeps"
+# The shipped sweep configs: sweeps/ but its `slidebal tune` configs (a [train] table; tests/test_tune.py checks them)
+SHIPPED = [p for p in sorted(SWEEPS.glob("*.toml")) if "train" not in tomllib.loads(p.read_text())]
 
 # (config text, substrings the error must contain: the key, the problem, the fix)
 BAD = [
@@ -142,7 +144,7 @@ def _fake_plant_sweeps():
         doc = tomllib.loads(path.read_text())
         sampled = set(doc.get("sample", {})) - {"count", "seed"}
         return set(doc.get("grid", {})) | sampled | {k for case in doc.get("case", []) for k in case if k != "name"}
-    return [p for p in sorted(SWEEPS.glob("*.toml")) if keys(p) <= names]
+    return [p for p in SHIPPED if keys(p) <= names]
 
 
 @pytest.mark.parametrize("path", _fake_plant_sweeps(), ids=lambda p: p.name)
@@ -152,7 +154,7 @@ def test_shipped_sweeps_are_valid_for_the_fake_plant(path):
 
 
 @pytest.mark.skipif(importlib.util.find_spec("slidebal.sim.simulator") is None, reason="slidebal.sim.simulator is not written yet")
-@pytest.mark.parametrize("path", sorted(SWEEPS.glob("*.toml")), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
 def test_shipped_sweeps_are_valid_for_the_biped(path):
     cfg = config.load(path)
     config.check(cfg, plants.get_simulator("biped", "cpu").parameters, "biped")

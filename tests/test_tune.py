@@ -3,6 +3,7 @@ restarted run tells the trials an uninterrupted one tells, best.toml sweeps to t
 the tuner reported."""
 
 import itertools
+import pathlib
 
 import numpy as np
 import optuna
@@ -212,3 +213,20 @@ def test_a_setting_makes_the_cells_its_best_toml_sweeps(tmp_path):
     (tmp_path / "best.toml").write_text(tune.best_config(tuning, best, 3, 4))
     swept = grid.expand(config.load(tmp_path / "best.toml"), tuning.simulator.parameters)
     assert sorted(swept["cell_id"]) == sorted(cells["cell_id"])
+
+
+@pytest.mark.parametrize("controller", ["sliding", "static"])
+def test_the_shipped_tunings_are_valid_and_alike(controller, tmp_path):
+    """sweeps/tune_<controller>_cmaes.toml: valid for the biped; the same protocol and budget for
+    both controllers (all of each one's tunable parameters), training and held-out points apart."""
+    from slidebal.sim import cell
+
+    path = pathlib.Path(__file__).resolve().parent.parent / "sweeps" / f"tune_{controller}_cmaes.toml"
+    tuning = tune.plan(path, {"out": str(tmp_path / "out")})
+    c = tuning.config
+    assert (c.controller, c.generations, c.population, c.sampler, c.settings.dtype) == (controller, 30, 64, "cmaes", "float64")
+    assert list(tuning.spans) == list(cell.TUNABLE[controller])
+    assert len(c.train.values()) == 16 and len(c.held_out_points()) == 41 * 41
+    other = tune.plan(path.with_name(f"tune_{'static' if controller == 'sliding' else 'sliding'}_cmaes.toml"),
+                      {"out": str(tmp_path / "other")}).config
+    assert c.model_dump(exclude={"controller", "name", "out"}) == other.model_dump(exclude={"controller", "name", "out"})
