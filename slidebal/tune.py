@@ -264,9 +264,7 @@ def _generation(study, tuning: Tuning, generation: int) -> None:
     duration = tuning.config.settings.duration
     for index, trial in enumerate(todo):
         own = cells[(cells["part"] == "train") & (cells["setting"] == index)]
-        attrs = {"generation": generation, "train_success": float(own["success"].mean())}
-        for key, value in attrs.items():
-            optuna.trial.Trial(study, trial._trial_id).set_user_attr(key, value)
+        optuna.trial.Trial(study, trial._trial_id).set_user_attr("train_success", float(own["success"].mean()))
         study.tell(trial.number, score(own["success"], own["settle_time"], duration))
 
 
@@ -275,10 +273,11 @@ def trials_table(study, tuning: Tuning) -> pd.DataFrame:
     held_out (its held-out success rate where evaluated, else NaN)."""
     import optuna
 
-    rows = [{"number": t.number, "generation": t.user_attrs["generation"], **setting(t), "train_score": t.value,
+    population = tuning.config.population
+    rows = [{"number": t.number, "generation": t.number // population, **setting(t), "train_score": t.value,
              "train_success": t.user_attrs["train_success"], "held_out": _held_out(study, t.number)}
             for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
-            if t.user_attrs["generation"] < tuning.config.generations]  # a study run longer before keeps its own
+            if t.number < tuning.config.generations * population]  # a study run longer before keeps its own
     return pd.DataFrame(rows).astype({"held_out": float})
 
 
