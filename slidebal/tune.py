@@ -42,7 +42,7 @@ import pandas as pd
 
 from slidebal import devices, engine, grid, plants, progress, store
 from slidebal.config import DECIMALS, Range, Span
-from slidebal.errors import InputError
+from slidebal.errors import InputError, first_line
 from slidebal.simulator import Simulator, follow
 from slidebal.tune_config import ERROR_SUFFIX, MAP, TuneConfig, check, load
 
@@ -100,8 +100,24 @@ def plan(config: str | pathlib.Path | Mapping, overrides: Mapping[str, Any] = {}
     tuning = dataclasses.replace(tuning, batch_size=grid.round_up(largest, devices.device_count()))
     journal = tuning.folder / STUDY
     if not restart and journal.exists() and journal.stat().st_size:
-        _check_origin(tuning, _study(tuning))
+        _check_journal(journal)
+        try:
+            _check_origin(tuning, _study(tuning))
+        except KeyError:  # no study in it yet (a run killed as it began): the run makes it
+            pass
     return tuning
+
+
+def _check_journal(path: pathlib.Path) -> None:
+    """InputError unless every whole line of the journal is JSON (a part line at its end is a
+    killed run's unfinished write, which the run cuts off)."""
+    for number, line in enumerate(path.read_bytes().splitlines(keepends=True), start=1):
+        try:
+            json.loads(line)
+        except ValueError as e:
+            if line.endswith(b"\n"):
+                raise InputError(f"{path}: line {number} is not an Optuna journal's ({first_line(e)}); rerun with "
+                                 "--restart to delete it and start over, or choose another --out folder") from None
 
 
 def _origin(tuning: Tuning) -> dict:
@@ -110,7 +126,7 @@ def _origin(tuning: Tuning) -> dict:
 
 def _check_origin(tuning: Tuning, study) -> None:
     stored, now = study.user_attrs.get(ORIGIN), _origin(tuning)
-    if stored != now:
+    if stored is not None and stored != now:  # None: killed before it was stored; the run stores it
         changed = sorted(k for k in set(stored or {}) | set(now) if (stored or {}).get(k) != now.get(k))
         raise InputError(f"{tuning.folder / STUDY}: holds a study of another tune config (differs in "
                          f"{', '.join(changed) or 'its origin'}); choose another --out folder, or rerun with "

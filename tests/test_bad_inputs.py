@@ -114,6 +114,11 @@ BAD_INPUTS = {
         "tune tune.toml --set fixed.dx=0.1",
         ["--set fixed.dx: dx is set by controller, train, held_out or model_error; remove it from [fixed]"],
         lambda f: (f / "tune.toml").write_text(TUNE)),
+    "tune: a damaged study journal": (
+        "tune tune.toml --out tuned",
+        ["tuned/study.journal: line 1 is not an Optuna journal's (Expecting value: line 1 column 1 (char 0)); "
+         "rerun with --restart to delete it and start over, or choose another --out folder"],
+        lambda f: _tune_folder(f, "garbage\n")),
 }
 
 # A fake-plant tune config (slidebal tune) for the rows that need one.
@@ -127,6 +132,13 @@ points = [[0.0, 0.0], [0.25, 0.0]]
 dx = [0.1, 0.2]
 dy = [0.0]
 """
+
+
+def _tune_folder(folder: pathlib.Path, journal: str):
+    """tune.toml (TUNE) and a folder tuned/ holding `journal` as its study.journal."""
+    (folder / "tune.toml").write_text(TUNE)
+    (folder / "tuned").mkdir()
+    (folder / "tuned" / "study.journal").write_text(journal)
 
 
 def _sweep_folder(folder: pathlib.Path, resolved: str):
