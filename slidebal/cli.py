@@ -1,6 +1,7 @@
 """The `slidebal` command line. Exit codes: 0 ok, 1 the run failed, 2 bad input.
 
     slidebal sweep CONFIG [--out DIR] [--backend B] [--set K=V ...] [--dry-run] [--ray ADDRESS]
+    slidebal configs
     slidebal report DIR
     slidebal bench {qp,rollout,sweep} ...
     slidebal run (--case NAME | --dx X --dy Y) [--controller C ...] ...
@@ -19,16 +20,16 @@ import tempfile
 import tomllib
 import traceback
 
+from slidebal import shipped
 from slidebal.errors import InputError
 from slidebal.plants import BACKENDS
 
-SWEEPS = pathlib.Path(__file__).resolve().parent.parent / "sweeps"  # the shipped configs
 CONTROLLERS = ("sliding", "static")
 
 
 def _paper_cases() -> list[str]:
     try:
-        return [case["name"] for case in tomllib.loads((SWEEPS / "paper.toml").read_text()).get("case", [])]
+        return [case["name"] for case in tomllib.loads((shipped.SWEEPS / "paper.toml").read_text()).get("case", [])]
     except (OSError, tomllib.TOMLDecodeError, KeyError, TypeError):
         return []
 
@@ -53,6 +54,15 @@ def _sweep(args: argparse.Namespace) -> int:
         return 0
     cells = execute(planned, ray_address=args.ray, command=args.command_line)
     print(f"{len(cells)} cells in {planned.store.folder} (report: {planned.store.folder / 'report.html'})")
+    return 0
+
+
+def _configs(args: argparse.Namespace) -> int:
+    configs = shipped.configs()
+    width = max(map(len, configs))
+    for name, file in configs.items():
+        print(f"{name:<{width}}  {shipped.description(file)}")
+    print(f"(slidebal sweep NAME runs one; the files are in {shipped.SWEEPS}: copy one to change it)")
     return 0
 
 
@@ -127,7 +137,7 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=help)
 
     sweep = commands.add_parser("sweep", help="run or resume a sweep config", description="Run (or resume) a sweep.")
-    sweep.add_argument("config", help="a sweep config, e.g. sweeps/quick.toml")
+    sweep.add_argument("config", help="a sweep config file, or a shipped config's name (slidebal configs), e.g. quick")
     sweep.add_argument("--out", help="output folder (default: the config's out, else results/<name>)")
     sweep.add_argument("--backend", choices=BACKENDS, help="simulator backend (default: the config's)")
     add_set(sweep)
@@ -136,6 +146,9 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument("--repair", action="store_true", help="move damaged part files to DIR/damaged/ first; their cells run again")
     sweep.add_argument("--ray", metavar="ADDRESS", help="run batches on a Ray cluster ('auto', 'ray://host:10001', or 'local')")
     sweep.set_defaults(handler=_sweep)
+
+    configs = commands.add_parser("configs", help="list the shipped sweep configs", description="List the shipped sweep configs, each with its description.")
+    configs.set_defaults(handler=_configs)
 
     report = commands.add_parser("report", help="rebuild a sweep folder's report", description="Rebuild the report from a sweep folder's files.")
     report.add_argument("dir", help="a sweep's output folder, e.g. results/quick")
@@ -148,18 +161,18 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("rest", nargs=argparse.REMAINDER, help=f"arguments of {module}")
         p.set_defaults(handler=lambda args, module=module: _delegate(module, args.rest), passthrough=True)
     bench_sweep = parts.add_parser("sweep", help="time whole sweeps", description="Run a sweep N times into temporary folders and record JSON lines.")
-    bench_sweep.add_argument("config", help="a sweep config, e.g. sweeps/basin.toml")
+    bench_sweep.add_argument("config", help="a sweep config file or a shipped config's name, e.g. basin")
     bench_sweep.add_argument("--repeat", type=int, default=1, metavar="N", help="number of runs (default 1)")
     bench_sweep.add_argument("--json", type=pathlib.Path, metavar="FILE", help="append the JSON lines to FILE")
     bench_sweep.add_argument("--backend", choices=BACKENDS, help="simulator backend (default: the config's)")
     add_set(bench_sweep)
     bench_sweep.set_defaults(handler=_bench_sweep)
 
-    cases = ", ".join(_paper_cases()) or "see sweeps/paper.toml"
+    cases = ", ".join(_paper_cases()) or "see slidebal/sweeps/paper.toml"
     run = commands.add_parser("run", help="simulate single cases", description="Simulate single cases and write their traces.")
     where = run.add_mutually_exclusive_group(required=True)
     where.add_argument("--case", nargs="+", metavar="NAME",
-                       help=f"cases of sweeps/paper.toml ({cases}) or of --config, or all: the paper's Figs. 2-5, a folder a case")
+                       help=f"cases of the shipped config paper ({cases}) or of --config, or all: the paper's Figs. 2-5, a folder a case")
     where.add_argument("--dx", type=float, metavar="M", help="initial COM displacement forward [m] (with --dy)")
     run.add_argument("--dy", type=float, metavar="M", help="initial COM displacement left [m] (with --dx)")
     run.add_argument("--controller", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS), help="controllers to run (default both)")
@@ -167,7 +180,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=float, metavar="S", help="episode length [s]")
     run.add_argument("--out", help="output folder")
     run.add_argument("--config", metavar="FILE", help="a sweep config whose cases (for --case), one-value [grid] "
-                     "parameters and [settings] to run with (default: sweeps/paper.toml's cases, the defaults)")
+                     "parameters and [settings] to run with, a file or a shipped config's name (default: paper's cases, the defaults)")
     add_set(run, help="set a cell parameter (VALUE is a TOML literal), e.g. --set com_kp=20 --set com_setpoint=world")
     run.set_defaults(handler=lambda args: _delegate("slidebal.runcase", args))
 

@@ -38,6 +38,7 @@ import pathlib
 import re
 import tomllib
 import typing
+from importlib.resources.abc import Traversable
 from typing import Annotated, Any, Literal, Mapping, Union
 
 import numpy as np
@@ -45,6 +46,7 @@ import pydantic
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
 from scipy.stats import qmc
 
+from slidebal import shipped
 from slidebal.errors import InputError
 from slidebal.plants import BACKENDS, PLANTS
 from slidebal.simulator import SETTING_CHOICES, Parameter, Settings
@@ -303,17 +305,19 @@ def _set_dotted(table: dict, key: str, value: Any) -> None:
     table[last] = value
 
 
-def load(config: str | pathlib.Path | Mapping, overrides: Mapping[str, Any] = {}) -> SweepConfig:
-    """Read and structurally validate a config (a TOML path or a mapping) with dotted-key overrides."""
+def load(config: str | pathlib.Path | Traversable | Mapping, overrides: Mapping[str, Any] = {}) -> SweepConfig:
+    """Read and structurally validate a config (a TOML path, a shipped config's name such as "quick",
+    or a mapping) with dotted-key overrides."""
     if isinstance(config, Mapping):
         source, raw = "<config>", _deep_copy(config)
     else:
-        path = pathlib.Path(config)
+        path = shipped.config_file(config)
         source = str(path)
         try:
             raw = tomllib.loads(path.read_text())
         except FileNotFoundError:
-            raise InputError(f"{source}: no such file; check the path (configs ship in sweeps/)") from None
+            raise InputError(f"{source}: no such file, nor the name of a shipped config ({', '.join(shipped.configs())}); "
+                             "check the path, or give one of those names") from None
         except UnicodeDecodeError as e:
             raise InputError(f"{source}: not UTF-8 text (byte {e.object[e.start]:#04x} at offset {e.start}); "
                              "save it as UTF-8") from None
@@ -321,7 +325,7 @@ def load(config: str | pathlib.Path | Mapping, overrides: Mapping[str, Any] = {}
             raise InputError(f"{source}: cannot read ({e.strerror}); check the path and its permissions") from None
         except tomllib.TOMLDecodeError as e:
             raise InputError(f"{source}: not valid TOML ({e}); fix the syntax there") from None
-        raw.setdefault("name", path.stem)
+        raw.setdefault("name", pathlib.PurePath(path.name).stem)
     for key, value in overrides.items():
         _set_dotted(raw, key, value)
     try:

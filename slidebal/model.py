@@ -9,7 +9,7 @@ body's frame origin is its proximal joint (toward the stance foot): the stance s
 stance ankle, the torso's at the stance hip, the swing thigh's at the swing hip, and so on.
 
 - plant: a free joint on the stance foot + 12 hinges, foot boxes against a floor plane, 12 torque
-  motors (`assets/biped.xml`).
+  motors (`slidebal/assets/biped.xml`, shipped in the package).
 - controller model: the same tree with the stance foot welded to the world (12 DOF), the
   controller's "slightly simplified model" (paper section II.D) when its masses and inertias are
   scaled by error factors.
@@ -18,14 +18,15 @@ stance ankle, the torso's at the stance hip, the swing thigh's at the swing hip,
 from __future__ import annotations
 
 import functools
+import importlib.resources
 import pathlib
 
 import mujoco
 import numpy as np
 
 from slidebal.params import BipedParams
+from slidebal.shipped import ASSET
 
-ASSET = pathlib.Path(__file__).resolve().parents[1] / "assets" / "biped.xml"  # repo-root assets/
 LINKS = ("stance_foot", "stance_shank", "stance_thigh", "torso", "swing_thigh", "swing_shank", "swing_foot")
 SOLES = ("stance_sole", "swing_sole")  # sole boxes (shape, tilt and clearance measures)
 CONTACTS = tuple(f"{foot}_contact{i}" for foot in ("stance_foot", "swing_foot") for i in range(4))
@@ -177,9 +178,10 @@ def mjcf(p: BipedParams = BipedParams()) -> str:
     return build_spec(p, floating=True).to_xml()
 
 
-def write_asset(path: pathlib.Path = ASSET, p: BipedParams = BipedParams()) -> pathlib.Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(mjcf(p))
+def write_asset(p: BipedParams = BipedParams()) -> pathlib.Path:
+    """Write the plant's MJCF over the shipped copy (ASSET); its path."""
+    with importlib.resources.as_file(ASSET) as path:
+        path.write_text(mjcf(p))
     return path
 
 
@@ -188,5 +190,5 @@ def nominal_joint_angles(p: BipedParams = BipedParams()) -> np.ndarray:
     return np.array([j.nominal for j in p.joints])
 
 
-if __name__ == "__main__":  # python -m slidebal.model: regenerate assets/biped.xml
+if __name__ == "__main__":  # python -m slidebal.model: regenerate slidebal/assets/biped.xml
     print(write_asset())

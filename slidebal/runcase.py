@@ -28,9 +28,8 @@ import pathlib
 import numpy as np
 import pandas as pd
 
-import slidebal
 import slidebal.workers
-from slidebal import config, figures, initial_state, run_output
+from slidebal import config, figures, initial_state, run_output, shipped
 from slidebal.config import parse_assignment
 from slidebal.errors import InputError
 from slidebal.outputs import NAMES
@@ -40,7 +39,7 @@ from slidebal.sim import cell
 from slidebal.sim.episode import METRICS, outcome_name
 from slidebal.simulator import Settings
 
-PAPER = pathlib.Path(slidebal.__file__).parents[1] / "sweeps" / "paper.toml"
+PAPER = shipped.SWEEPS / "paper.toml"
 TRACE_EVERY = 2  # plant steps between trace samples (4 ms at the default 2 ms step)
 FALL_TAIL = 0.2  # [s] the panels show this much of an episode after its fall
 FIXED = ("dx", "dy", "controller")  # set by --case/--dx/--dy and --controller, not by --set
@@ -70,9 +69,10 @@ def paper_cases() -> dict[str, tuple[float, float]]:
     return {c.name: (float(c.values()["dx"]), float(c.values()["dy"])) for c in sweep_config(PAPER).case}
 
 
-def sweep_config(path: str) -> config.SweepConfig:
-    """The sweep config at `path`, checked as `slidebal sweep` checks it, and holding only what one
-    episode a controller can run: one value a [grid] axis, no [sample]; else InputError."""
+def sweep_config(path) -> config.SweepConfig:
+    """The sweep config at `path` (a path or a shipped config's name, as `config.load` takes it),
+    checked as `slidebal sweep` checks it, and holding only what one episode a controller can run:
+    one value a [grid] axis, no [sample]; else InputError."""
     cfg = config.load(path)
     config.check(cfg, cell.PARAMETERS, "biped")
     if cfg.sample is not None:

@@ -26,6 +26,14 @@ controller = ["sliding", "static"]
 """
 
 
+@pytest.hookimpl(tryfirst=True)  # before `-m` deselects
+def pytest_collection_modifyitems(items):
+    """Every test that compiles MJX is in the slow tier (pyproject.toml: addopts deselects it)."""
+    for item in items:
+        if item.get_closest_marker("mjx"):
+            item.add_marker(pytest.mark.slow)
+
+
 @pytest.fixture(autouse=True)
 def _private_cache(tmp_path_factory, monkeypatch):
     """Measured rates (slidebal.progress) go to a temporary cache, not the user's."""

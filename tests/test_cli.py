@@ -1,4 +1,5 @@
 import json
+import pathlib
 import sys
 import types
 
@@ -184,3 +185,22 @@ def test_a_reader_that_stops_early_gets_no_traceback(fake_sweep, tmp_path):
     process.stdout.close()  # long before the plan is printed: the interpreter is still starting
     err = process.stderr.read()
     assert process.wait() == 0 and err == "", err
+
+
+def test_shipped_configs_are_listed_and_run_by_name(tmp_path, monkeypatch, capsys):
+    """`slidebal configs` names every file of slidebal/sweeps with its comment's first line, and
+    `slidebal sweep NAME` from any folder plans that file (a file of the name in the folder wins)."""
+    from slidebal import shipped
+
+    assert main(["configs"]) == 0
+    listed = capsys.readouterr().out.splitlines()
+    names = sorted(p.stem for p in pathlib.Path(str(shipped.SWEEPS)).glob("*.toml"))
+    assert [line.split()[0] for line in listed[:-1]] == names and {"quick", "basin", "paper"} <= set(names)
+    quick = next(line for line in listed if line.startswith("quick "))
+    assert quick.split(None, 1)[1] == (shipped.SWEEPS / "quick.toml").read_text().splitlines()[0].lstrip("# ")
+    monkeypatch.chdir(tmp_path)
+    assert main(["sweep", "quick", "--dry-run", "--backend", "cpu"]) == 0
+    assert "cells: 18 = grid dx x3, dy x3, controller x2" in capsys.readouterr().out
+    (tmp_path / "quick").write_text("plant = 'fake'\n[grid]\ndx = [0.0, 0.1]\n")
+    assert main(["sweep", "quick", "--dry-run"]) == 0
+    assert "cells: 2 = grid dx x2" in capsys.readouterr().out

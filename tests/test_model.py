@@ -90,7 +90,7 @@ def test_dimensions(plant, controller):
 
 
 def test_committed_asset_is_current():
-    assert ASSET.read_text() == model.mjcf(), "assets/biped.xml is stale: run `python -m slidebal.model`"
+    assert ASSET.read_text() == model.mjcf(), "slidebal/assets/biped.xml is stale: run `python -m slidebal.model`"
 
 
 def test_asset_loads_as_plant(plant):
