@@ -139,7 +139,7 @@ def build_spec(p: BipedParams = BipedParams(), floating: bool = True) -> mujoco.
     _add_foot(sshank, "swing_foot", (0, 0, -ls), p)
     # The feet touch the floor only: without this the two feet's 4 x 4 corner spheres are 16 more
     # contacts, which MJX carries in every step (64 of its 108 constraint rows) though they touch
-    # only where two corners meet (docs/benchmarks.md, "The feet no longer collide with each other").
+    # only where two corners meet (docs/benchmarks.md of commit cd071cf, "The feet no longer collide with each other").
     spec.add_exclude(bodyname1="stance_foot", bodyname2="swing_foot")
     if floating:  # the legs collide with each other (frictionless: one constraint row a pair)
         for a, b in LEG_PAIRS:

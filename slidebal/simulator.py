@@ -64,7 +64,7 @@ class Settings:
     turn_tolerance: float = 0.0873  # [rad] (5 deg) stance foot's yaw from its start
     trace_every: int = 10  # plant steps between kept trace samples
     # jax backend precision. float32 is faster; its QP solves leave 5-15 % of an episode's control steps
-    # unsolved (metric qp_unsolved; docs/benchmarks.md, "The controller's own QPs, and float32").
+    # unsolved (metric qp_unsolved; docs/benchmarks.md, "Float32 and the controller's QPs").
     dtype: str = "float64"
     # jax backend: the batch QP solver of each control step, solve_qp_fixed ("fixed", XLA) or
     # solve_qp_pallas ("pallas", the same solver as two Triton kernels; a CUDA GPU only). On an

@@ -4,7 +4,7 @@ rows of G, 24 bounds; the controller's own QP now has 48 rows), or with
 --problems episode on the QPs the sliding controller really builds (slidebal.sim: the condensed
 QPs of cpu episodes of the paper's three cases, EPISODE_SECONDS each, repeated to fill the batch;
 solved with the controller's options, episode.QP_OPTIONS). Those are worse conditioned than the
-random ones (docs/benchmarks.md, "The controller's own QPs"). --problems states is the stress test
+random ones (docs/benchmarks.md, "Float32 and the controller's QPs"). --problems states is the stress test
 of sim/qp_stress.py: as many distinct QPs as the largest batch, each the controller's at a state
 of those episodes with its hinge angles and speeds perturbed. Every JAX record counts the solves
 per status and the answers the controller would act on (its fallback, controllers/qp_fallback.py)

@@ -45,7 +45,7 @@ from slidebal.qp.types import QP, Solution, Status
 # _iterate's second phase: at most B / COMPACT members, for batches where that is COMPACT_LEAST or more
 # (B >= 16384). On an H100 it paid at B 65536 (float32: 5.45 M solves/s against 4.48 M in one phase)
 # and not at the basin sweep's 3362 (float64: its run as fast in one phase, and its compilation
-# 8 s shorter); docs/benchmarks.md, "One phase or two".
+# 8 s shorter); docs/benchmarks.md of commit cd071cf, "One phase or two".
 COMPACT, COMPACT_LEAST = 4, 4096
 
 # Throughout: B the batch size (last axis), n variables, m rows of G, M = m + 2n stacked rows

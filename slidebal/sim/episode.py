@@ -34,8 +34,8 @@ from slidebal.sim import cell
 # in rad/s^2, bounds of a few hundred), and the solver's scaling hurts it in float32: Ruiz shrinks
 # columns to ~0.01, which inflates x and its bounds 100-fold, and the cost scale 1 / |q|_inf
 # (q ~ 1e5) pushes P's weak directions under the regularization. With it, float32 solved 1 of 1345
-# episode QPs, without it 1281 (float64: all, in fewer iterations; docs/benchmarks.md, "The
-# controller's own QPs, and float32").
+# episode QPs, without it 1281 (float64: all, in fewer iterations; docs/benchmarks.md, "Float32
+# and the controller's QPs").
 QP_OPTIONS = dict(elastic=True, penalty=1e7, max_iter=30, ruiz_passes=0, scale_cost=False)
 
 # The jax backend (rollout_jax.SOLVE_BATCH) solves each control step's QPs, the whole batch at
