@@ -13,6 +13,7 @@ import pytest
 from slidebal.sim import cell, rollout_cpu
 from slidebal.simulator import Settings
 
+pytestmark = pytest.mark.slow  # worker pools started, killed and started again: 28-82 s of CPU a test
 SETTINGS = Settings(duration=0.01)
 
 
