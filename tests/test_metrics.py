@@ -102,7 +102,7 @@ def _nominal():
     return base, posture.nominal(base)
 
 
-@pytest.mark.slow  # episodes run to each fall cause: 22 s of CPU
+@pytest.mark.slow  # episode.update op by op for each fall cause: 22 s of CPU
 def test_fall_cause_names_the_criteria_that_tripped_first(standing):
     """From a standing observation, each fall criterion alone sets its own bit of fall_cause; the
     cause of the first fall stays when the next step trips another criterion; no fall leaves 0."""

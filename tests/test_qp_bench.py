@@ -55,7 +55,7 @@ def test_episode_problems_are_the_controllers_own_qps_with_its_options(monkeypat
     assert records[0]["options"] == episode.QP_OPTIONS and records[0]["converged_fraction"] == 1.0
 
 
-@pytest.mark.slow  # episodes on the cpu backend, then their perturbed states solved: 42 s of CPU
+@pytest.mark.slow  # the stress QPs built from short episodes and solved: 42 s of CPU
 def test_state_problems_are_distinct_controller_qps_with_every_status_counted(monkeypatch):
     """--problems states (the QP stress of sim/qp_stress.py): as many distinct QPs as the largest
     batch, the controller's at perturbed states of the episodes; each JAX record counts its solves
