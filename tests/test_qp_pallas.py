@@ -14,7 +14,8 @@ from slidebal.qp.checks import objective
 from slidebal.qp.random_qp import controller_qps, random_qp
 from slidebal.qp.types import QP
 
-pytestmark = pytest.mark.usefixtures("x64")
+pytestmark = [pytest.mark.usefixtures("x64"),
+              pytest.mark.slow]  # the kernel in Pallas's interpreter on a CPU: 54 s of CPU a program
 
 # iterations is an argument of every call, so that one program serves every count
 pallas = jax.jit(lambda P, q, G, h, lb, ub, iterations: solve_qp_pallas(
