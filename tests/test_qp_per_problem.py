@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from slidebal.qp import per_problem, solve_qp_fixed
 from slidebal.qp.random_qp import controller_qps
@@ -48,6 +49,7 @@ def test_unbatched_arguments_are_broadcast_and_a_plain_call_is_a_batch_of_one():
     np.testing.assert_allclose(single["scaled"], a[1] * b[1])
 
 
+@pytest.mark.slow  # solve_qp_fixed under vmap and as a batch: 42 s of CPU
 def test_vmapped_solve_qp_fixed_equals_the_batch_call():
     with jax.enable_x64(True):
         qp = controller_qps(np.random.default_rng(3), 6)
@@ -59,6 +61,7 @@ def test_vmapped_solve_qp_fixed_equals_the_batch_call():
         np.testing.assert_array_equal(np.asarray(getattr(vmapped, name)), np.asarray(getattr(batch, name)), err_msg=name)
 
 
+@pytest.mark.slow  # a subprocess compiling for four devices: 33 s of CPU
 def test_sharded_over_four_devices_it_solves_as_one_device_does(run_python):
     """The jax backend shards its batch over the local devices (devices.shard): the vmapped batch call
     on a batch split over four (host) devices gives the unsharded solution."""
