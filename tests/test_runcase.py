@@ -39,6 +39,7 @@ def test_run_writes_summary_traces_and_figures(run_folder):
     assert all(f"{c}_film.png" in readme for c in CONTROLLERS) or "film strip not rendered" in readme
 
 
+@pytest.mark.slow  # cpu episodes of several cases: 37-75 s of CPU
 def test_all_paper_cases_run_in_one_command_a_folder_each(tmp_path):
     out = tmp_path / "paper"
     assert cli.main(["run", "--case", "all", "--backend", "cpu", "--duration", "0.05", "--out", str(out)]) == 0
@@ -124,6 +125,7 @@ def _config(tmp_path, text):
     return str(path)
 
 
+@pytest.mark.slow  # cpu episodes of several cases: 37-75 s of CPU
 def test_a_config_gives_the_cases_and_fixed_parameters_and_set_wins(tmp_path, capsys):
     """--config: its [[case]]s are what --case names, its one-value [grid] axes and a case's own
     parameters are fixed in every episode, its [settings] apply; --set and --duration win."""
