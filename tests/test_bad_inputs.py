@@ -91,7 +91,7 @@ BAD_INPUTS = {
         lambda f: (f / "seeed.toml").write_text("plant = 'fake'\n[sample]\ncount = 4\nseeed = 1\n"
                                                 "mass_error = {low = 0.5, high = 2.0}\n")),
     "a config neither a file nor a shipped name": (
-        "sweep quik", ["quik: no such file, nor the name of a shipped config (basin, model_error, paper, quick,",
+        "sweep quik", ["quik: no such file, nor the name of a shipped config (basin, basin_velocity, model_error, paper, push, quick,",
                        "check the path, or give one of those names"], None),
     "a config not in UTF-8": (
         "sweep latin.toml", ["latin.toml: not UTF-8 text (byte 0xe9 at offset 11); save it as UTF-8"],
