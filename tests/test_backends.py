@@ -61,7 +61,7 @@ def test_a_batch_of_static_instances_runs_its_episodes_as_a_mixed_batch_does(cel
     np.testing.assert_array_equal(np.asarray(trace.tau[1]), np.asarray(jax_run[1].tau[1]))
 
 
-@pytest.mark.slow  # lowers the whole control step: 22-27 s of CPU
+@pytest.mark.slow  # compiles the batch QP call or the loop: 22-27 s of CPU
 def test_the_control_step_qp_is_skipped_for_a_batch_without_sliding_instances():
     """SOLVE_BATCH under vmap: a batch with an active instance solves it as the batch solver does
     and returns the others' warm starts, solved after 0 iterations; a batch with none returns each
@@ -82,6 +82,7 @@ def test_the_control_step_qp_is_skipped_for_a_batch_without_sliding_instances():
     assert not np.asarray(none.converged).any() and (np.asarray(none.iterations) == 0).all()
 
 
+@pytest.mark.slow  # starts the cpu backend's worker pool: 34 s on 2 cores
 def test_cpu_simulator_runs_a_batch(cells):
     out = BipedSimulator("cpu").run(cells, Settings(duration=0.01))
     assert set(out) == set(BipedSimulator.metrics) and all(len(v) == 2 for v in out.values())
@@ -94,7 +95,7 @@ def test_the_pallas_qp_solver_asks_for_a_gpu(cells):
         rollout_jax.rollout(cells, Settings(duration=0.04, qp_solver="pallas"))
 
 
-@pytest.mark.slow  # lowers the whole control step: 22-27 s of CPU
+@pytest.mark.slow  # compiles the batch QP call or the loop: 22-27 s of CPU
 def test_the_pallas_qp_solver_is_two_triton_kernels_in_the_loop():
     """The closed loop with qp_solver = "pallas", lowered for a CUDA GPU (built on any machine):
     the batch's QPs of a control step are the two Triton calls inside the time loop (the scaling
@@ -111,7 +112,7 @@ def test_the_pallas_qp_solver_is_two_triton_kernels_in_the_loop():
     assert text.count("__gpu$xla.gpu.triton") == 2
 
 
-@pytest.mark.slow  # lowers the whole control step: 22-27 s of CPU
+@pytest.mark.slow  # compiles the batch QP call or the loop: 22-27 s of CPU
 def test_the_qp_skip_holds_on_a_batch_sharded_over_four_devices(run_python):
     """jax.lax.cond on the whole batch (any member active) with the batch split over 4 host devices,
     as the jax backend shards a sweep's batch: the same solutions as on one device."""

@@ -13,6 +13,7 @@ from slidebal.qp import QP, Status, fixed, solve_qp, solve_qp_fixed, solve_refer
 from slidebal.qp.checks import kkt_errors, objective
 from slidebal.qp.random_qp import controller_qps
 
+pytestmark = pytest.mark.slow  # a program per dtype and mode, the first 42 s of CPU, 170 s in all
 FEASIBLE, ACTIVE_BOUNDS = 12, 4  # controller_qps members, then members with q scaled up
 
 
@@ -87,7 +88,6 @@ def test_batched_equals_one_at_a_time(x64, problems, solved64):
     np.testing.assert_allclose(single.z[0], solved64.z[1], rtol=1e-9, atol=1e-9)
 
 
-@pytest.mark.slow  # a batch large enough for two phases: 41 s of CPU
 def test_a_large_batch_in_two_phases_equals_small_batches_in_one(x64, monkeypatch):
     """B = 512 (with the second phase's least size lowered to 16, so that a small batch has one): the
     whole batch until at most B / COMPACT members move, then those alone; the same QPs (infeasible
@@ -118,7 +118,6 @@ def test_infeasible_members_are_reported(x64, problems):
     assert np.all(np.asarray(solved.status) == Status.PRIMAL_INFEASIBLE) and np.all(np.isfinite(solved.x))
 
 
-@pytest.mark.slow  # the elastic programs of both solvers: 33 s of CPU
 def test_elastic_mode_matches_solve_qp(x64, problems, solved64):
     """Infeasible members (the first half): the relaxed solution of solve_qp(elastic=True), with
     slack, where solve_qp finds it in as many iterations; feasible members: the unrelaxed
