@@ -49,9 +49,9 @@ def test_perturbed_states_move_the_hinges_only():
     assert np.std(drawn.qvel[:, 6:] - base_v[:, 6:]) == pytest.approx(1.0, rel=0.05)
 
 
-@pytest.mark.parametrize("solver, dtype, count, solved_share", [
-    pytest.param("ipm", "float64", STATES, 0.99, marks=pytest.mark.slow),  # 10^4 solves: 35 s of CPU
-    ("fixed", "float32", 1000, 0.15)])
+@pytest.mark.slow  # 10^4 solves in float64 (35 s of CPU), the float32 solver's program (48 s)
+@pytest.mark.parametrize("solver, dtype, count, solved_share", [("ipm", "float64", STATES, 0.99),
+                                                                 ("fixed", "float32", 1000, 0.15)])
 def test_no_nan_leaves_the_qp_and_unsolved_instances_take_the_fallback(qps, solver, dtype, count, solved_share):
     """solver: the cpu backend's where Clarabel fails (ipm, float64) and the jax backend's (fixed,
     here in float32, the data rounded to it, where it leaves many unsolved: 52 % solved with

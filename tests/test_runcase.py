@@ -20,6 +20,7 @@ def run_folder(tmp_path_factory):
     return code, out
 
 
+@pytest.mark.slow  # a cpu run of both controllers, figures drawn: 40 s of CPU
 def test_run_writes_summary_traces_and_figures(run_folder):
     code, out = run_folder
     assert code == 0
