@@ -2,7 +2,8 @@
 
 Fills the same `Kinematics` and `Dynamics` records as the JAX path, with NumPy arrays, from
 `mj_forward`, `mj_jacBodyCom`, `mj_jacBody`, `mj_jac`, `mj_jacDot`, `mj_fullM` and `qfrc_bias`
-(`mj_rne`) on the welded controller model. It is both the reference the JAX path is tested
+(`mj_rne`) on the welded controller model, and NumPy (the static load and the world-axis
+inertias from them). It is both the reference the JAX path is tested
 against and the cpu backend's source of controller quantities.
 """
 
@@ -11,7 +12,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from slidebal.dynamics import Dynamics, gravity_torque
+from slidebal.dynamics import GRAVITY, Dynamics
 from slidebal.kinematics import N_LINKS, Kinematics
 from slidebal.model import LINKS
 
@@ -46,6 +47,7 @@ def evaluate(m: mujoco.MjModel, d: mujoco.MjData, q, qdot) -> tuple[Kinematics, 
     mass = m.body_mass[1:]
     rot = d.ximat[1:].reshape(N_LINKS, 3, 3)
     inertia = rot @ (m.body_inertia[1:, :, None] * np.eye(3)) @ rot.transpose(0, 2, 1)
-    dyn = Dynamics(H=H, bias=d.qfrc_bias.copy(), gravity=np.asarray(gravity_torque(kin, mass)), inertia=inertia)
+    gravity = GRAVITY * mass @ com_jac[:, 2, :]  # (n,) [N m] sum_i Jv_i^T m_i g ez (dynamics.gravity_torque)
+    dyn = Dynamics(H=H, bias=d.qfrc_bias.copy(), gravity=gravity, inertia=inertia)
     assert LINKS[0] == m.body(1).name
     return kin, dyn

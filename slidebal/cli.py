@@ -2,7 +2,7 @@
 
     slidebal sweep CONFIG [--out DIR] [--backend B] [--set K=V ...] [--dry-run] [--ray ADDRESS]
     slidebal report DIR
-    slidebal bench {qp,rollout,sweep} ...
+    slidebal bench {qp,rollout,cpu,sweep} ...
     slidebal run (--case NAME | --dx X --dy Y) [--controller C ...] ...
     slidebal validate [--backend B] [--quick]
 """
@@ -143,7 +143,7 @@ def _parser() -> argparse.ArgumentParser:
 
     bench = commands.add_parser("bench", help="benchmarks", description="Benchmarks.")
     parts = bench.add_subparsers(dest="part", required=True, metavar="PART")
-    for part, module in (("qp", "slidebal.qp.bench"), ("rollout", "slidebal.sim.bench")):
+    for part, module in (("qp", "slidebal.qp.bench"), ("rollout", "slidebal.sim.bench"), ("cpu", "slidebal.sim.bench_cpu")):
         p = parts.add_parser(part, help=f"{module}; arguments pass through", add_help=False)
         p.add_argument("rest", nargs=argparse.REMAINDER, help=f"arguments of {module}")
         p.set_defaults(handler=lambda args, module=module: _delegate(module, args.rest), passthrough=True)

@@ -179,11 +179,11 @@ def _check_start(case: Case, where: str) -> None:
                          + (", or --set lean=rigid (which reaches it)" if rigid else ""))
 
 
-def _episode_cpu(job):
-    from slidebal.sim.rollout_cpu import episode_cpu
+def _episodes_cpu(job):
+    from slidebal.sim.rollout_cpu import episodes_cpu
 
-    cell_, settings = job
-    return episode_cpu(cell_, settings, keep_trace=True)
+    cells_, settings = job
+    return episodes_cpu(cells_, settings, keep_trace=True)
 
 
 def simulate(cases: list[Case]) -> list[list[tuple[dict, dict]]]:
@@ -192,15 +192,14 @@ def simulate(cases: list[Case]) -> list[list[tuple[dict, dict]]]:
     cells = [case.cell(c) for case in cases for c in case.controllers]
     backend, settings = cases[0].backend, cases[0].settings
     if backend == "cpu":
-        from slidebal.sim.rollout_cpu import worker_count
+        from slidebal.sim.rollout_cpu import groups, worker_count
 
-        jobs = [(c, settings) for c in cells]
+        jobs = [(group, settings) for group in groups(cells, worker_count())]
         if len(jobs) == 1:
-            results = [_episode_cpu(jobs[0])]
+            results = _episodes_cpu(jobs[0])
         else:
-            workers = min(len(jobs), worker_count())
-            with slidebal.workers.pool(workers) as pool:
-                results = list(pool.map(_episode_cpu, jobs))
+            with slidebal.workers.pool(min(len(jobs), worker_count())) as pool:
+                results = [episode for group in pool.map(_episodes_cpu, jobs) for episode in group]
         episodes = [(metrics, trace._asdict()) for metrics, trace in results]
     else:
         import jax

@@ -71,6 +71,10 @@ class Settings:
     # H200 pallas ran the closed loop 1.5x faster at 65536 instances (float32), fixed the 3362 of the
     # 41 x 41 basin sweep 1.6x faster (float64; docs/benchmarks.md)
     qp_solver: str = "fixed"
+    # cpu backend: the host's solver of each control step's QP (sim/cpu_qp.py), Clarabel ("clarabel",
+    # the reference) or DAQP ("daqp", dense active set, ~20x faster on this QP; agreement with
+    # Clarabel tested over perturbed episode states: tests/test_cpu_qp.py)
+    cpu_qp_solver: str = "clarabel"
 
     @property
     def control_steps(self) -> int:
@@ -95,7 +99,7 @@ class Settings:
 
 
 # The values a string field of Settings may take.
-SETTING_CHOICES = {"dtype": ("float32", "float64"), "qp_solver": ("fixed", "pallas")}
+SETTING_CHOICES = {"dtype": ("float32", "float64"), "qp_solver": ("fixed", "pallas"), "cpu_qp_solver": ("clarabel", "daqp")}
 
 
 class Simulator(Protocol):

@@ -18,6 +18,7 @@ BAD = [
     ("[settings]\nduration = 0.0", ["settings.duration: must be > 0", "write a duration > 0"]),
     ("backend = 'gpu'", ["backend: must be one of 'jax', 'cpu' or 'auto'", "(got 'gpu')"]),
     ("[settings]\nqp_solver = 'triton'", ["settings.qp_solver: must be one of 'fixed' or 'pallas'", "(got 'triton')"]),
+    ("[settings]\ncpu_qp_solver = 'osqp'", ["settings.cpu_qp_solver: must be one of 'clarabel' or 'daqp'", "(got 'osqp')"]),
     ("[grid]\ndx = {start = 0.0, stop = 0.1, step = -0.01}", ["grid.dx.step: must be > 0", "(got -0.01)"]),
     ("[grid]\ndx = {start = 0.1, stop = 0.0, num = 3}", ["grid.dx: stop (0.0) is below start (0.1); swap them"]),
     ("[grid]\ndx = {start = 0.0, stop = 0.1, num = 0}", ["grid.dx.num: must be >= 1"]),

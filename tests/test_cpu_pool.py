@@ -73,3 +73,22 @@ def test_a_workers_later_episodes_compile_nothing(cells):
     for dx in (0.03, 0.04, 0.06):
         rollout_cpu.episode_cpu(one | {"dx": dx}, SETTINGS)
     assert mappings() - before < 20
+
+
+def test_episodes_side_by_side_are_the_episodes_alone():
+    """episodes_cpu's lanes are independent: a falling episode (it stops at its fall) beside a
+    standing one and the padding, each as run alone."""
+    standing, falling = cell.scalars(dict(dx=0.0, dy=0.07)), cell.scalars(dict(dx=0.2, dy=0.06, controller=1))
+    settings = Settings(duration=0.2)
+    together = rollout_cpu.episodes_cpu([standing, falling], settings)
+    assert together[1][0]["fell"] and not together[0][0]["fell"]
+    for (metrics, _), c in zip(together, [standing, falling]):
+        alone, _ = rollout_cpu.episode_cpu(c, settings)
+        for name in alone:
+            np.testing.assert_allclose(metrics[name], alone[name], rtol=1e-9, atol=1e-12, err_msg=name)
+
+
+def test_groups_split_a_batch_evenly_into_lockstep_calls():
+    assert rollout_cpu.groups(list(range(6)), 2) == [[0, 1, 2], [3, 4, 5]]
+    sizes = [len(g) for g in rollout_cpu.groups(list(range(9)), 2)]
+    assert sizes == [rollout_cpu.LOCKSTEP, rollout_cpu.LOCKSTEP, 9 - 2 * rollout_cpu.LOCKSTEP]
