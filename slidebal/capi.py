@@ -17,30 +17,33 @@ from slidebal.kinematics import N_LINKS, Kinematics
 from slidebal.model import LINKS
 
 
-def _jacobians(m, d, point, body):
-    """Linear and angular Jacobians (3, nv) of a world point on a body, and their (d/dt J) qdot."""
-    jp, jr, jpd, jrd = (np.zeros((3, m.nv)) for _ in range(4))
-    mujoco.mj_jac(m, d, jp, jr, point, body)
-    mujoco.mj_jacDot(m, d, jpd, jrd, point, body)
-    return jp, jr, jpd @ d.qvel, jrd @ d.qvel
+def _jacobians(m, d, points, bodies):
+    """Linear and angular Jacobians (k, 3, nv) of world points (k, 3), each on its body of bodies
+    (k,), and their (d/dt J) qdot (k, 3)."""
+    jac, jac_dot = np.zeros((2, len(bodies), 3, m.nv)), np.zeros((2, len(bodies), 3, m.nv))
+    for i, (point, body) in enumerate(zip(points, bodies)):
+        mujoco.mj_jac(m, d, jac[0, i], jac[1, i], point, body)
+        mujoco.mj_jacDot(m, d, jac_dot[0, i], jac_dot[1, i], point, body)
+    return jac[0], jac[1], jac_dot[0] @ d.qvel, jac_dot[1] @ d.qvel
 
 
 def evaluate(m: mujoco.MjModel, d: mujoco.MjData, q, qdot) -> tuple[Kinematics, Dynamics]:
     """Set the controller model to (q, qdot) (n,) and read its kinematics and dynamics."""
     d.qpos[:], d.qvel[:] = q, qdot
     mujoco.mj_forward(m, d)
-    links = [_jacobians(m, d, d.xipos[b].copy(), b) for b in range(1, N_LINKS + 1)]
-    com_jac, ang_jac, com_bias, ang_bias = (np.stack(x) for x in zip(*links))
     torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "torso")
     swing = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "swing_foot")
     pelvis = d.site_xpos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "pelvis")].copy()
-    pj, _, pb, _ = _jacobians(m, d, pelvis, torso)
-    sj, _, sb, _ = _jacobians(m, d, d.xpos[swing].copy(), swing)
+    links = np.arange(1, N_LINKS + 1)
+    # each link's COM, then the pelvis (on the torso) and the swing ankle
+    lin, ang, lin_bias, ang_bias = _jacobians(m, d, [*d.xipos[links], pelvis, d.xpos[swing]], [*links, torso, swing])
+    com_jac = lin[:N_LINKS]
     kin = Kinematics(
         rot=d.xmat[1:].reshape(N_LINKS, 3, 3).copy(), com=d.xipos[1:].copy(),
-        com_jac=com_jac, com_bias=com_bias, ang_jac=ang_jac, ang_bias=ang_bias,
-        pelvis=pelvis, pelvis_jac=pj, pelvis_bias=pb,
-        swing_ankle=d.xpos[swing].copy(), swing_jac=sj, swing_bias=sb, qdot=np.array(qdot, float),
+        com_jac=com_jac, com_bias=lin_bias[:N_LINKS], ang_jac=ang[:N_LINKS], ang_bias=ang_bias[:N_LINKS],
+        pelvis=pelvis, pelvis_jac=lin[N_LINKS], pelvis_bias=lin_bias[N_LINKS],
+        swing_ankle=d.xpos[swing].copy(), swing_jac=lin[N_LINKS + 1], swing_bias=lin_bias[N_LINKS + 1],
+        qdot=np.array(qdot, float),
     )
     H = np.zeros((m.nv, m.nv))
     mujoco.mj_fullM(m, d, H)
