@@ -2,6 +2,8 @@
 reference, on the sliding controller's condensed QPs at states near those the paper's three cases
 reach (sim/qp_stress.py), within cpu_qp.AGREEMENT; and an episode run on either ends alike."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -58,3 +60,17 @@ def test_an_episode_on_daqp_follows_the_one_on_clarabel():
                                                                     keep_trace=True) for s in cpu_qp.SOLVERS)
     assert metrics["outcome"] == ref_metrics["outcome"]
     assert np.max(np.abs(trace.com - ref.com)) < 1e-4
+
+
+def test_bench_cpu_records_each_solvers_control_steps(tmp_path):
+    """`slidebal bench cpu`: a JSON line per solver, its control steps those of LOCKSTEP episodes."""
+    from slidebal.cli import main
+
+    record = tmp_path / "cpu.jsonl"
+    assert main(["bench", "cpu", "--duration", "0.02", "--episodes", "0", "--json", str(record)]) == 0
+    lines = [json.loads(line) for line in record.read_text().splitlines()]
+    assert [line["solver"] for line in lines] == list(cpu_qp.SOLVERS)
+    for line in lines:
+        assert line["part"] == "cpu" and line["measure"] == "steps" and line["lanes"] == rollout_cpu.LOCKSTEP
+        assert line["control_steps"] == rollout_cpu.LOCKSTEP * Settings(duration=0.02).control_steps
+        assert line["rate"] > 0 and line["cpu_rate"] > 0 and line["fell_fraction"] == 0.0
