@@ -95,7 +95,7 @@ def episode_functions(p: BipedParams) -> EpisodeFunctions:
         initial=jax.jit(jax.vmap(lambda q0, cop: plant.initial_qpos(q0, p, cop))),
         start=jax.jit(_start, static_argnums=(3,)),
         pose=jax.jit(_pose),
-        act=jax.jit(jax.vmap(episode.finish, in_axes=(0,) * 8 + (None,))),
+        act=jax.jit(jax.vmap(episode.finish, in_axes=(0,) * 8 + (None,))),  # dt shared
         tally=jax.jit(_tally, static_argnums=(8, 9, 10)),
         metrics=jax.jit(lambda tally, tol, dt: jax.vmap(lambda t: episode.metrics(t, tol, dt))(tally), static_argnums=(1, 2)),
         prepare=jax.jit(episode.prepare),
