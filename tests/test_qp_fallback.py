@@ -64,9 +64,9 @@ def test_an_episode_counts_its_fallbacks_and_its_torques_stay_finite(monkeypatch
     calls = []
     solve = rollout_cpu._solve
 
-    def failing(qp, elastic):
+    def failing(qp, solver, elastic):
         calls.append(len(calls) % 3 == 0)
-        return (np.full(len(qp.q), np.nan), False) if calls[-1] else solve(qp, elastic)
+        return (np.full(len(qp.q), np.nan), False) if calls[-1] else solve(qp, solver, elastic)
 
     monkeypatch.setattr(rollout_cpu, "_solve", failing)
     metrics, trace = rollout_cpu.episode_cpu(cell.scalars(dict(dx=0.1, dy=0.03)), Settings(duration=0.04, trace_every=1),
