@@ -142,6 +142,7 @@ def episode_qps():
     return rollout_cpu.recorded_qps(cells, Settings(duration=0.1))
 
 
+@pytest.mark.slow  # two cpu episodes, solve_qp compiled in both dtypes and 100 Clarabel references: 15-29 s of CPU
 @pytest.mark.parametrize("dtype, tol, solved_share", [("float64", 1e-6, 1.0), ("float32", 1e-4, 0.6)])
 def test_controller_options_solve_the_episodes_qps(episode_qps, dtype, tol, solved_share):
     """With episode.QP_OPTIONS, the batched JAX solver in `dtype` (the data rounded to it) solves the

@@ -39,6 +39,7 @@ def test_a_run_cut_short_keeps_the_records_it_measured(tmp_path, monkeypatch):
     assert [json.loads(line)["batch"] for line in out.read_text().splitlines()] == [2, 3]
 
 
+@pytest.mark.slow  # cpu episodes of the three cases and the solver compiled: 15-25 s of CPU
 def test_episode_problems_are_the_controllers_own_qps_with_its_options(monkeypatch):
     """--problems episode: the recorded QPs of cpu episodes, repeated in order to fill the batch,
     solved with episode.QP_OPTIONS (elastic, unscaled)."""
