@@ -45,7 +45,7 @@ def test_the_pool_is_kept_between_batches_and_replaced_after_a_worker_dies(cells
 
 def test_a_worker_killed_during_a_batch_costs_no_episode(cells):
     """SIGKILL to a worker while the batch runs, as the kernel's out-of-memory killer sends."""
-    settings = Settings(duration=0.3)
+    settings = Settings(duration=2.0)  # a worker's lockstep group of 2 episodes: about 2 s, so the kill at 1 s lands in it
     batch = {k: np.tile(v, 2) for k, v in cells.items()}  # 4 episodes on 2 workers
     reference = rollout_cpu.rollout(batch, settings, workers=2)  # the workers are up and warm
     pool = rollout_cpu._pool(2)
