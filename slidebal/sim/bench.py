@@ -61,6 +61,15 @@ def measure(batch: int, dtype: str, duration: float, qp_solver: str = "fixed", c
                 qp=rollout_jax.qp_call(settings))
 
 
+def emit(record: dict, line: str, json_path: str | None) -> None:
+    """Print a benchmark record's line as soon as it is measured and append the record to
+    json_path (JSON lines), if given."""
+    print(line, flush=True)
+    if json_path:
+        with open(json_path, "a") as f:
+            f.write(json.dumps(record) + "\n")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="slidebal bench rollout", description=__doc__)
     ap.add_argument("--batches", type=int, nargs="+", default=[256, 4096])
@@ -74,13 +83,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     for dtype, batch, controllers in itertools.product(args.dtypes, args.batches, args.controllers):
         rec = measure(batch, dtype, args.duration, args.qp_solver, controllers)
-        print(f"{rec['device']:>24} B={batch:>7} {dtype} {controllers}: {rec['rate']:.3e} instance-steps/s "
-              f"(compile {rec['compile_s']:.1f} s, run {rec['wall_s']:.2f} s, fell {rec['fell_fraction']:.2f}, "
-              f"QP unsolved {rec['qp_unsolved_fraction']:.3f})",
-              flush=True)
-        if args.json:
-            with open(args.json, "a") as f:
-                f.write(json.dumps(rec) + "\n")
+        emit(rec, f"{rec['device']:>24} B={batch:>7} {dtype} {controllers}: {rec['rate']:.3e} instance-steps/s "
+                  f"(compile {rec['compile_s']:.1f} s, run {rec['wall_s']:.2f} s, fell {rec['fell_fraction']:.2f}, "
+                  f"QP unsolved {rec['qp_unsolved_fraction']:.3f})", args.json)
     return 0
 
 

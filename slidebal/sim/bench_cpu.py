@@ -16,7 +16,6 @@ Each is timed after a short run that compiles the functions (and starts the pool
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -73,11 +72,8 @@ def main(argv=None) -> int:
         records = [steps(solver, args.duration)] + ([episodes(solver, args.duration, args.episodes)] if args.episodes else [])
         for rec in records:
             unit = "control steps/s" if rec["measure"] == "steps" else "episodes/s"
-            print(f"cpu {rec['measure']:>8} {solver:>8}: {rec['rate']:.4g} {unit} ({rec['wall_s']:.2f} s wall, "
-                  f"fell {rec['fell_fraction']:.2f})", flush=True)
-            if args.json:
-                with open(args.json, "a") as f:
-                    f.write(json.dumps(rec) + "\n")
+            bench.emit(rec, f"cpu {rec['measure']:>8} {solver:>8}: {rec['rate']:.4g} {unit} ({rec['wall_s']:.2f} s wall, "
+                            f"fell {rec['fell_fraction']:.2f})", args.json)
     return 0
 
 
